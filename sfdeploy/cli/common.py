@@ -1,0 +1,89 @@
+"""Argument helpers shared by subcommands: loading vehicles, policies and controllers, printing."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from rich.console import Console
+
+from ..errors import InputError
+from ..paths import DEFAULT_POLICY, DEFAULT_VEHICLE, resolve
+from ..sim.effects import parse_effects_spec
+from ..vehicle import VehicleModel, load_vehicle
+
+console = Console(stderr=False, highlight=False)
+err_console = Console(stderr=True, highlight=False)
+
+
+def add_vehicle_arg(p: argparse.ArgumentParser, help: str = "vehicle model YAML") -> None:
+    p.add_argument("--vehicle", default=str(DEFAULT_VEHICLE), help=f"{help} (default: {DEFAULT_VEHICLE.name})")
+
+
+def add_controller_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--policy", default=str(DEFAULT_POLICY),
+                   help="policy bundle directory, policy.ts or checkpoint.pt (default: the released SimpleFlight policy)")
+    p.add_argument("--controller", choices=("policy", "baseline"), default="policy",
+                   help="fly the policy or the geometric (SE3) baseline")
+    p.add_argument("--device", default="cpu", help="torch device for the policy and simulator (cpu, cuda)")
+
+
+def add_effects_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--effects", default="", metavar="SPEC",
+                   help="physical effects to switch on, e.g. rotor_drag:k_d=2e-6,ground_effect")
+
+
+def vehicle_from_args(path: str) -> VehicleModel:
+    return load_vehicle(resolve(path))
+
+
+def effects_from_args(spec: str, vehicle: VehicleModel) -> dict:
+    """The vehicle file's effects plus those on the command line."""
+    return {**vehicle.effects, **(parse_effects_spec(spec) if spec else {})}
+
+
+def check_device(device: str) -> str:
+    import torch
+
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise InputError(f"--device {device}: CUDA is not available on this machine (use --device cpu)")
+    if not (device == "cpu" or device.startswith("cuda")):
+        raise InputError(f"--device {device!r}: expected cpu or cuda[:N]")
+    return device
+
+
+def controller_from_args(args: argparse.Namespace, vehicle: VehicleModel):
+    """The policy controller (from --policy) or the geometric baseline (for ``vehicle``)."""
+    from ..control import GeometricController, PolicyController
+    from ..policy import load_policy
+
+    device = check_device(args.device)
+    if args.controller == "baseline":
+        return GeometricController(vehicle)
+    return PolicyController(load_policy(resolve(args.policy), device=device))
+
+
+def fmt_m(x: float | None) -> str:
+    if x is None:
+        return "-"
+    return "inf" if math.isinf(x) else f"{x:.4f}"
+
+
+def json_safe(obj: object) -> object:
+    """Replace inf/NaN by None (strict JSON) and anything unknown by its str()."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if obj is None or isinstance(obj, (int, str, bool)):
+        return obj
+    return str(obj)
+
+
+def print_json(obj: object) -> None:
+    json.dump(json_safe(obj), sys.stdout, indent=1)
+    sys.stdout.write("\n")

@@ -1,0 +1,126 @@
+"""``sfdeploy fly``: fly a policy (or the baseline) along a trajectory over a link."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from rich.table import Table
+
+from ..flight.safety import SafetyConfig
+from ..flight.session import FlyOptions, fly
+from ..links import open_link
+from ..paths import resolve
+from ..trajectories import TRAJECTORIES, make_trajectory
+from .common import (add_controller_args, add_effects_arg, add_vehicle_arg, console, controller_from_args,
+                     effects_from_args, fmt_m, print_json, vehicle_from_args)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fly", help="fly a trajectory (bundled simulator by default)",
+                       description="Fly a policy along a trajectory and write the flight log and a path plot.")
+    p.add_argument("--traj", default="figure8", help=f"trajectory: {', '.join(TRAJECTORIES)}")
+    p.add_argument("--speed", default=None, help="figure8: slow|normal|fast; pentagram: slow|fast")
+    p.add_argument("--laps", type=float, default=3, help="laps of a periodic trajectory (default 3)")
+    p.add_argument("--skip-laps", type=int, default=1, help="laps left out of the MED (default 1)")
+    p.add_argument("--duration", type=float, default=20.0, help="seconds of a random trajectory (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="seed of random trajectories and simulator noise")
+    p.add_argument("--link", default="sim", help="sim (default), udp://127.0.0.1:19850, radio://0/80/2M/E7E7E7E7E7, "
+                                                 "mavlink:udpin:0.0.0.0:14540")
+    add_vehicle_arg(p, "vehicle model: the simulated vehicle, or the calibration of a real one")
+    p.add_argument("--calibration", default=None,
+                   help="sim only: the model the link believes when converting thrust (default: --vehicle)")
+    add_controller_args(p)
+    add_effects_arg(p)
+    p.add_argument("--rate-hz", type=float, default=None, help="sim: onboard rate-controller rate (100 or 500 Hz)")
+    p.add_argument("--takeoff", action="store_true", help="sim: start on the ground and take off")
+    p.add_argument("--geofence", default="-3,-3,-0.2,3,3,2.5", help="xmin,ymin,zmin,xmax,ymax,zmax in m")
+    p.add_argument("--max-tilt", type=float, default=70.0, help="attitude limit, deg")
+    p.add_argument("-o", "--out", default="flights", help="folder for the flight log and plot (default flights/)")
+    p.add_argument("--name", default=None, help="name of this flight's folder (default: date_trajectory)")
+    p.add_argument("--no-plot", action="store_true", help="skip the path plot")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=run)
+
+
+def _geofence(text: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    from ..errors import InputError
+
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise InputError(f"--geofence {text!r}: expected six numbers") from None
+    if len(v) != 6 or any(v[i] >= v[i + 3] for i in range(3)):
+        raise InputError(f"--geofence {text!r}: expected xmin,ymin,zmin,xmax,ymax,zmax with min < max")
+    return tuple(v[:3]), tuple(v[3:])
+
+
+def run(args: argparse.Namespace) -> int:
+    vehicle = vehicle_from_args(args.vehicle)
+    calibration = vehicle_from_args(args.calibration) if args.calibration else None
+    track = make_trajectory(args.traj, args.speed, laps=args.laps, duration=args.duration, seed=args.seed)
+    controller = controller_from_args(args, calibration or vehicle)
+    lo, hi = _geofence(args.geofence)
+    safety = SafetyConfig(geofence_min=lo, geofence_max=hi, max_tilt_deg=args.max_tilt,
+                          battery_range=None if args.link == "sim" else vehicle.battery_range)
+    link = open_link(args.link, vehicle=vehicle, calibration=calibration, effects=effects_from_args(args.effects, vehicle),
+                     seed=args.seed, rate_hz=args.rate_hz, on_ground=args.takeoff)
+    options = FlyOptions(skip_laps=args.skip_laps, out_dir=Path(args.out), name=args.name, plot=not args.no_plot)
+    meta = {"vehicle": vehicle.name, "vehicle_file": str(resolve(args.vehicle)), "controller": controller.name,
+            "policy": None if args.controller == "baseline" else str(resolve(args.policy)),
+            "trajectory": {"name": args.traj, "speed": args.speed, "laps": args.laps, "duration": track.duration,
+                           "seed": args.seed}}
+    status = _Status(enabled=link.realtime and not args.json)
+    started = time.perf_counter()
+    summary = fly(link, controller, track, options, safety, meta, on_tick=status.tick)
+    wall = time.perf_counter() - started
+    res, m = summary.result, summary.metrics
+    speed = args.speed or {"figure8": "normal", "pentagram": "slow"}.get(args.traj, "-")
+    out = {
+        "trajectory": args.traj, "speed": speed, "laps": args.laps if track.lap_time else None,
+        "med_m": None if m is None else m.med, "max_error_m": None if m is None else m.max_error,
+        "crashed": None if m is None else m.failed, "completed": res.completed, "reason": res.reason,
+        "log": str(summary.log_path), "plot": None if summary.plot_path is None else str(summary.plot_path),
+        "steps": res.steps, "wall_time_s": wall, "loop": res.stats.summary(), "controller": controller.name,
+    }
+    if args.json:
+        print_json(out)
+    else:
+        table = Table(title=f"sfdeploy fly — {controller.name} over {link.name}")
+        for col in ("trajectory", "speed", "laps", "MED (m)", "max error (m)", "crashed"):
+            table.add_column(col, justify="right")
+        table.add_row(args.traj, speed, f"{args.laps:g}" if track.lap_time else "-", fmt_m(out["med_m"]),
+                      fmt_m(out["max_error_m"]), "-" if m is None else ("yes" if m.failed else "no"))
+        console.print(table)
+        if not res.completed:
+            console.print(f"[bold red]flight stopped:[/] {res.reason}")
+        console.print(f"flight log: {summary.log_path}")
+        if summary.plot_path:
+            console.print(f"path plot:  {summary.plot_path}")
+    if res.error is not None:
+        print(f"error: {res.reason}", file=sys.stderr)
+        return 1
+    return 0 if res.completed else 3
+
+
+class _Status:
+    """A live link-health line for real-time links (twice a second)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self._last = 0.0
+
+    def tick(self, step: int, t: float, link, stats) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self._last < 0.5:
+            return
+        self._last = now
+        h = link.health()
+        per = stats.periods[-50:]
+        jitter = (max(per) - min(per)) * 1e3 if per else 0.0
+        figures = "  ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in h.items())
+        console.print(f"[dim]t={t:6.2f}s  jitter {jitter:.2f} ms  {figures}[/]")

@@ -1,0 +1,47 @@
+"""The ``sfdeploy`` command: parses arguments, calls the library, prints.
+
+Every subcommand lives in its own module with ``register(subparsers)``; a
+user-facing error (:class:`~sfdeploy.errors.SfdeployError`) ends the command
+with ``error: <one line>`` on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .. import __version__
+from ..errors import SfdeployError
+
+COMMAND_MODULES = ("fly", "evaluate", "policy", "vehicle")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sfdeploy", description="Deploy SimpleFlight quadrotor policies: calibrate, check, train, fly.")
+    parser.add_argument("--version", action="version", version=f"sfdeploy {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(f".{name}", __package__).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except SfdeployError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

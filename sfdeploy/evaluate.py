@@ -1,0 +1,120 @@
+"""The SimpleFlight benchmark: seven cases flown in the batched simulator, paper-style table.
+
+Cases: figure-eight slow/normal/fast, polynomial, pentagram slow/fast, zigzag.
+Periodic references are scored lap by lap after the first lap (each lap one
+trial); random ones over several seeds (each seed one trial, flown in one batch).
+A controller's CTBR command is turned into the firmware command with the
+``calibration`` model (what the pilot believes) and flown on ``vehicle``
+(what really flies), optionally with physical effects switched on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .control.base import Controller
+from .metrics import Summary, TrialMetrics, summarize, trial_metrics
+from .sim import Simulator
+from .trajectories import Trajectory, make_trajectory
+from .vehicle import VehicleModel
+from .vehicle.commands import collective_thrust_to_command
+
+
+@dataclass(frozen=True)
+class Case:
+    """One benchmark case; ``laps`` for periodic references, ``duration`` (s) and ``seeds`` for random ones."""
+
+    label: str
+    trajectory: str
+    speed: str | None = None
+    laps: int = 5
+    duration: float = 20.0
+    seeds: int = 5
+
+
+BENCHMARK = (
+    Case("figure8 slow", "figure8", "slow"),
+    Case("figure8 normal", "figure8", "normal"),
+    Case("figure8 fast", "figure8", "fast"),
+    Case("polynomial", "polynomial"),
+    Case("pentagram slow", "pentagram", "slow", laps=2),
+    Case("pentagram fast", "pentagram", "fast", laps=2),
+    Case("zigzag", "zigzag"),
+)
+
+
+@dataclass
+class Rollout:
+    """t: (N,) s; pos, ref: (B, N, 3) m."""
+
+    t: np.ndarray
+    pos: np.ndarray
+    ref: np.ndarray
+
+
+def rollout(controller: Controller, vehicle: VehicleModel, traj: Trajectory, *, calibration: VehicleModel | None = None,
+            effects: dict | None = None, device: str = "cpu", seed: int = 0, period: float = 0.01,
+            rate_hz: float | None = None) -> Rollout:
+    """Fly ``traj`` (batch B) from a hover at its start; non-finite commands count as a crash (NaN position)."""
+    calibration = calibration or vehicle
+    B = traj.batch_size
+    sim = Simulator(vehicle, B, device=device, effects=effects, seed=seed, dt=period, rate_hz=rate_hz)
+    sim.reset(p=traj.start().to(device))
+    controller.reset(B)
+    n = int(round(traj.duration / period))
+    ts = torch.arange(n, dtype=torch.float64) * period
+    ref = traj.position(ts.expand(B, n))
+    pos = torch.empty(B, n, 3)
+    dead = torch.zeros(B, dtype=torch.bool)
+    for k in range(n):
+        state = sim.observe()
+        pos[:, k] = torch.where(dead.unsqueeze(-1), torch.nan, state.p.cpu())
+        cmd = controller.act(state, traj, ts[k].expand(B).to(device))
+        bad = ~cmd.is_finite().cpu()
+        dead |= bad
+        thrust = collective_thrust_to_command(torch.nan_to_num(cmd.thrust), calibration, sim.state.vbat)
+        sim.step(thrust, torch.nan_to_num(cmd.rates))
+    return Rollout(ts.numpy(), pos.numpy(), ref.numpy())
+
+
+@dataclass
+class CaseResult:
+    case: Case
+    summary: Summary
+    trials: list[TrialMetrics]
+
+
+def score_case(case: Case, traj: Trajectory, ro: Rollout) -> CaseResult:
+    """Per-lap trials after the first lap (periodic) or per-seed trials (random)."""
+    trials = []
+    for b in range(ro.pos.shape[0]):
+        if traj.lap_time is not None:
+            lead = traj.duration - traj.lap_time * case.laps  # run-in before the first lap (pentagram)
+            for lap in range(1, case.laps):
+                start = lead + lap * traj.lap_time
+                scored = (ro.t >= start) & (ro.t < start + traj.lap_time)
+                trials.append(trial_metrics(ro.pos[b], ro.ref[b], scored, checked=np.ones_like(scored)))
+        else:
+            mask = np.ones(len(ro.t), dtype=bool)
+            trials.append(trial_metrics(ro.pos[b], ro.ref[b], mask))
+    return CaseResult(case, summarize(trials), trials)
+
+
+def evaluate(controller: Controller, vehicle: VehicleModel, cases: tuple[Case, ...] = BENCHMARK, *,
+             calibration: VehicleModel | None = None, effects: dict | None = None, device: str = "cpu",
+             seed: int = 0, progress: Callable[[str], None] | None = None) -> list[CaseResult]:
+    """Fly every case and score it."""
+    results = []
+    for case in cases:
+        if progress is not None:
+            progress(case.label)
+        random = case.trajectory in ("zigzag", "polynomial")
+        traj = make_trajectory(case.trajectory, case.speed, laps=case.laps, duration=case.duration,
+                               batch_size=case.seeds if random else 1, seed=seed)
+        ro = rollout(controller, vehicle, traj, calibration=calibration, effects=effects, device=device, seed=seed)
+        results.append(score_case(case, traj, ro))
+    return results

@@ -1,0 +1,1 @@
+"""The flight loop, its safety monitor and the fly session that wires them together."""

@@ -1,0 +1,104 @@
+"""A whole flight as users run it (``sfdeploy fly``): connect, plan, fly, score, plot.
+
+The vehicle flies a :class:`~sfdeploy.trajectories.FlightPlan`: from the
+ground (take-off, hover, track, hover, land) or, for a simulated vehicle that
+starts in the air, directly from a hover at the trajectory start as in the
+SimpleFlight evaluation. The MED is scored on the tracking phase after
+``skip_laps`` laps.
+"""
+
+from __future__ import annotations
+
+import datetime
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from .. import __version__
+from ..control.base import Controller
+from ..links.base import Link
+from ..logs.flight_log import FlightLogWriter, read_flight_log
+from ..metrics import TrialMetrics, trial_metrics
+from ..plots import plot_path
+from ..trajectories import FlightPlan, Trajectory
+from .loop import FlightResult, TickCallback, run_flight
+from .safety import SafetyConfig, SafetyMonitor
+
+
+@dataclass
+class FlyOptions:
+    """Plan timing (s), scoring and outputs."""
+
+    skip_laps: int = 1
+    takeoff_time: float = 2.5
+    hover_time: float = 1.5
+    land_time: float = 2.5
+    out_dir: Path = Path("flights")
+    name: str | None = None
+    plot: bool = True
+
+
+@dataclass
+class FlySummary:
+    result: FlightResult
+    metrics: TrialMetrics | None
+    log_path: Path
+    plot_path: Path | None
+    plan: FlightPlan
+
+
+def fly(link: Link, controller: Controller, track: Trajectory, options: FlyOptions, safety: SafetyConfig,
+        meta: dict, on_tick: TickCallback | None = None, on_connected: Callable[[Link], None] | None = None
+        ) -> FlySummary:
+    """Connect, fly the plan around ``track``, and score and plot the log."""
+    link.connect()
+    try:
+        if on_connected is not None:
+            on_connected(link)
+        first = link.read_state()
+        origin = None if first is None else first.state.p[0].detach().cpu()
+        airborne = not link.starts_on_ground
+        plan = FlightPlan(track, origin=None if airborne else origin,
+                          takeoff_time=0.0 if airborne else options.takeoff_time,
+                          hover_time=0.0 if airborne else options.hover_time,
+                          land_time=0.0 if airborne else options.land_time)
+        stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+        name = options.name or f"{stamp}_{track.name}"
+        log_path = Path(options.out_dir) / name / "flight.csv"
+        t0, t1 = plan.track_window
+        writer = FlightLogWriter(log_path, extra_columns=link.extra_columns, meta={
+            "software": f"sfdeploy {__version__}", "date": datetime.datetime.now().isoformat(timespec="seconds"),
+            **meta, "link": link.describe(), "safety": safety.to_dict(),
+            "phases": [{"name": p.name, "start": p.start, "end": p.end} for p in plan.phases if p.end > p.start],
+            "track_window": [t0, t1], "lap_time": track.lap_time,
+        })
+    except BaseException:
+        link.stop_motors()
+        link.close()
+        raise
+    result = run_flight(link, controller, plan, writer, SafetyMonitor(safety, controller.control_period),
+                        period=controller.control_period, on_tick=on_tick, connect=False)
+    metrics, png = score_and_plot(log_path, plan, options, title=f"{track.name}: {controller.name}")
+    return FlySummary(result, metrics, log_path, png, plan)
+
+
+def score_and_plot(log_path: Path, plan: FlightPlan, options: FlyOptions, title: str
+                   ) -> tuple[TrialMetrics | None, Path | None]:
+    """MED over the tracking phase after ``skip_laps`` laps, and the path figure beside the log."""
+    log = read_flight_log(log_path)
+    if len(log) == 0:
+        return None, None
+    t = log["t"]
+    pos = log.stack("x", "y", "z")
+    ref = log.stack("ref_x", "ref_y", "ref_z")
+    t0, t1 = plan.track_window
+    lap = plan.lap_time or 0.0
+    skip = min(options.skip_laps * lap, max(0.0, (t1 - t0) - lap)) if lap else 0.0
+    tracking = (t >= t0) & (t < t1)
+    scored = tracking & (t >= t0 + skip)
+    metrics = trial_metrics(pos, ref, scored, checked=tracking) if scored.any() else None
+    png = None
+    if options.plot:
+        png = plot_path(t, pos, ref, log_path.with_name("path.png"), title, window=(t0 + skip, min(t1, float(t[-1]))))
+    return metrics, png
+

@@ -1,0 +1,175 @@
+"""Rotations and frame conventions: the one home for quaternion and frame maths.
+
+Conventions
+- World frame ENU (x east, y north, z up); body frame FLU (x forward, y left, z up).
+- Quaternions are (w, x, y, z) and rotate body vectors into the world frame:
+  ``v_world = q * v_body * conj(q)``; ``R = quat_to_rotmat(q) = R_world_from_body``.
+- PX4 uses NED world and FRD body frames; the conversions are at the bottom.
+
+All functions take torch tensors with any leading batch shape and a trailing
+dimension of 3 (vectors), 4 (quaternions) or 3x3 (rotation matrices).
+"""
+
+import math
+
+import torch
+
+
+def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Hamilton product a * b of (w, x, y, z) quaternions."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ),
+        dim=-1,
+    )
+
+
+def quat_conj(q: torch.Tensor) -> torch.Tensor:
+    """Conjugate (the inverse rotation for a unit quaternion)."""
+    return q * q.new_tensor([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_normalize(q: torch.Tensor) -> torch.Tensor:
+    """Scale to unit norm."""
+    return q / q.norm(dim=-1, keepdim=True)
+
+
+def quat_to_rotmat(q: torch.Tensor) -> torch.Tensor:
+    """Rotation matrix R_world_from_body (..., 3, 3) of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = q.unbind(-1)
+    r00 = 1 - 2 * (y * y + z * z)
+    r01 = 2 * (x * y - w * z)
+    r02 = 2 * (x * z + w * y)
+    r10 = 2 * (x * y + w * z)
+    r11 = 1 - 2 * (x * x + z * z)
+    r12 = 2 * (y * z - w * x)
+    r20 = 2 * (x * z - w * y)
+    r21 = 2 * (y * z + w * x)
+    r22 = 1 - 2 * (x * x + y * y)
+    return torch.stack((r00, r01, r02, r10, r11, r12, r20, r21, r22), dim=-1).reshape(q.shape[:-1] + (3, 3))
+
+
+def rotmat_to_quat(R: torch.Tensor) -> torch.Tensor:
+    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (..., 3, 3)."""
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    four_sq = torch.stack(
+        (1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22), dim=-1
+    )
+    best = four_sq.argmax(dim=-1, keepdim=True)
+    s = torch.sqrt(four_sq.gather(-1, best).clamp_min(1e-12)) * 2  # 4 * |largest component|
+    s = s.squeeze(-1)
+    d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
+    s21, s02, s10 = R[..., 2, 1] + R[..., 1, 2], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 0] + R[..., 0, 1]
+    candidates = torch.stack(
+        (
+            torch.stack((s / 4, d21 / s, d02 / s, d10 / s), -1),
+            torch.stack((d21 / s, s / 4, s10 / s, s02 / s), -1),
+            torch.stack((d02 / s, s10 / s, s / 4, s21 / s), -1),
+            torch.stack((d10 / s, s02 / s, s21 / s, s / 4), -1),
+        ),
+        dim=-2,
+    )
+    q = candidates.gather(-2, best.unsqueeze(-1).expand(best.shape[:-1] + (1, 4))).squeeze(-2)
+    return quat_normalize(q * torch.where(q[..., :1] < 0, -1.0, 1.0))
+
+
+def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate body vectors v into the world frame: R(q) v."""
+    w = q[..., :1]
+    u = q[..., 1:]
+    t = 2.0 * torch.cross(u, v, dim=-1)
+    return v + w * t + torch.cross(u, t, dim=-1)
+
+
+def quat_rotate_inverse(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate world vectors v into the body frame: R(q)^T v."""
+    return quat_rotate(quat_conj(q), v)
+
+
+def quat_integrate(q: torch.Tensor, omega_body: torch.Tensor, dt: float) -> torch.Tensor:
+    """Advance q by a constant body rate omega_body (rad/s, FLU) for dt seconds (exact exponential map)."""
+    angle = omega_body.norm(dim=-1, keepdim=True) * dt
+    half = 0.5 * angle
+    # sin(half)/|omega| written so that it stays finite at zero rate
+    scale = torch.where(angle > 1e-9, torch.sin(half) / angle.clamp_min(1e-12) * dt, 0.5 * dt - dt * half * half / 12.0)
+    dq = torch.cat((torch.cos(half), omega_body * scale), dim=-1)
+    return quat_normalize(quat_mul(q, dq))
+
+
+def quat_from_euler(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Quaternion of intrinsic Z-Y-X (yaw, pitch, roll) angles in rad, body to world."""
+    cr, sr = torch.cos(roll / 2), torch.sin(roll / 2)
+    cp, sp = torch.cos(pitch / 2), torch.sin(pitch / 2)
+    cy, sy = torch.cos(yaw / 2), torch.sin(yaw / 2)
+    return torch.stack(
+        (
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ),
+        dim=-1,
+    )
+
+
+def euler_from_quat(q: torch.Tensor) -> torch.Tensor:
+    """Roll, pitch, yaw (rad, intrinsic Z-Y-X) of a unit quaternion, stacked on the last axis."""
+    w, x, y, z = q.unbind(-1)
+    roll = torch.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = torch.asin((2 * (w * y - z * x)).clamp(-1.0, 1.0))
+    yaw = torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return torch.stack((roll, pitch, yaw), dim=-1)
+
+
+def tilt_angle(q: torch.Tensor) -> torch.Tensor:
+    """Angle in rad between the body z axis and world up."""
+    w, x, y, _ = q.unbind(-1)
+    up_z = 1 - 2 * (x * x + y * y)
+    return torch.acos(up_z.clamp(-1.0, 1.0))
+
+
+def vee(S: torch.Tensor) -> torch.Tensor:
+    """The vector of a skew-symmetric matrix (..., 3, 3) -> (..., 3)."""
+    return torch.stack((S[..., 2, 1], S[..., 0, 2], S[..., 1, 0]), dim=-1)
+
+
+# ---------------------------------------------------------------------------
+# ENU/FLU <-> NED/FRD (PX4). Positions and velocities swap x/y and negate z;
+# body rates keep roll and negate pitch and yaw.
+# ---------------------------------------------------------------------------
+
+_SQRT_HALF = math.sqrt(0.5)
+
+
+def enu_to_ned(v: torch.Tensor) -> torch.Tensor:
+    """World vector ENU -> NED: (x, y, z)_NED = (y, x, -z)_ENU. Its own inverse."""
+    return torch.stack((v[..., 1], v[..., 0], -v[..., 2]), dim=-1)
+
+
+ned_to_enu = enu_to_ned
+
+
+def flu_to_frd(v: torch.Tensor) -> torch.Tensor:
+    """Body vector FLU -> FRD: (x, -y, -z). Its own inverse."""
+    return v * v.new_tensor([1.0, -1.0, -1.0])
+
+
+frd_to_flu = flu_to_frd
+
+
+def quat_enu_flu_to_ned_frd(q: torch.Tensor) -> torch.Tensor:
+    """q_ENU<-FLU (w, x, y, z) -> q_NED<-FRD = q_NED_ENU * q * q_FLU_FRD = (w+z, x+y, x-y, w-z)/sqrt 2."""
+    w, x, y, z = q.unbind(-1)
+    return torch.stack((w + z, x + y, x - y, w - z), dim=-1) * _SQRT_HALF
+
+
+def quat_ned_frd_to_enu_flu(q: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`quat_enu_flu_to_ned_frd` (the same closed form applies)."""
+    w, x, y, z = q.unbind(-1)
+    return torch.stack((w + z, x + y, x - y, w - z), dim=-1) * _SQRT_HALF

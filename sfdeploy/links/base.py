@@ -1,0 +1,68 @@
+"""The Link interface: how the flight loop talks to a vehicle (simulated, Crazyflie radio/UDP, PX4).
+
+A link delivers state samples and takes CTBR commands; it converts CTBR to the
+vehicle's native command (and its units and frames) itself, at its boundary.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+from ..types import CTBR, State
+
+
+@dataclass
+class StateSample:
+    """One state estimate from the vehicle (a batch of one).
+
+    t_host: host clock (time.time()) when it arrived, s; t_vehicle: vehicle clock, s (None if unknown);
+    extras: optional log columns (m1..m4, rpm1..rpm4, vbat, ax, ay, az) in flight-log units.
+    """
+
+    state: State
+    t_host: float
+    t_vehicle: float | None = None
+    extras: dict[str, float] = field(default_factory=dict)
+
+
+class Link(abc.ABC):
+    """A connection to one vehicle.
+
+    ``realtime``: the loop paces itself to the wall clock (real vehicles, UDP peers);
+    otherwise every :meth:`send` advances the vehicle by one control period.
+    ``starts_on_ground``: the flight begins with a take-off.
+    """
+
+    name: str = "link"
+    realtime: bool = True
+    starts_on_ground: bool = True
+    extra_columns: tuple[str, ...] = ()
+
+    @abc.abstractmethod
+    def connect(self) -> None:
+        """Open the connection and prepare the vehicle to take commands; raise LinkError on failure."""
+
+    @abc.abstractmethod
+    def read_state(self) -> StateSample | None:
+        """The newest state sample, or None if none has arrived yet."""
+
+    @abc.abstractmethod
+    def send(self, cmd: CTBR) -> None:
+        """Send one CTBR command (batch of one)."""
+
+    @abc.abstractmethod
+    def stop_motors(self) -> None:
+        """Stop the motors through the vehicle's proper stop command. Must not raise."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Release the connection and any threads. Must not raise; safe to call twice."""
+
+    def health(self) -> dict[str, float]:
+        """Link-health figures for the live status line (state age, packet rates, loss...)."""
+        return {}
+
+    def describe(self) -> dict:
+        """What to record about this link in the flight-log sidecar."""
+        return {"name": self.name}

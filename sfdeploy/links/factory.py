@@ -1,0 +1,21 @@
+"""Open a link from a URI: ``sim`` (in-process simulator), ``radio://``/``udp://`` (Crazyflie), ``mavlink:`` (PX4)."""
+
+from __future__ import annotations
+
+from ..errors import InputError
+from ..vehicle import VehicleModel
+from .base import Link
+
+
+def open_link(uri: str, *, vehicle: VehicleModel, calibration: VehicleModel | None = None, effects: dict | None = None,
+              seed: int = 0, rate_hz: float | None = None, on_ground: bool = False, **options) -> Link:
+    """Build (not yet connect) the link named by ``uri``.
+
+    vehicle: for ``sim`` the vehicle that really flies; for hardware the calibrated model of the vehicle.
+    calibration: for ``sim`` the model the link believes when turning N into commands (default: vehicle).
+    """
+    if uri == "sim":
+        from .sim_link import SimLink
+
+        return SimLink(vehicle, calibration, effects=effects, seed=seed, rate_hz=rate_hz, on_ground=on_ground)
+    raise InputError(f"--link {uri!r}: unknown link (use 'sim')")

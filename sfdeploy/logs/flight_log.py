@@ -1,0 +1,164 @@
+"""The flight log: CSV, one row per control step, plus a YAML sidecar (``<name>.yaml``).
+
+Columns (SI units, world ENU, body FLU, quaternion w, x, y, z):
+``t, x, y, z, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, ref_x, ref_y, ref_z,
+cmd_thrust, cmd_wx, cmd_wy, cmd_wz`` and, where known, ``t_host`` (host clock,
+s since the epoch), ``t_vehicle`` (vehicle clock, s), ``m1..m4`` (motor command
+0..1), ``rpm1..rpm4``, ``vbat`` (V), ``ax, ay, az`` (body specific force, m/s^2).
+
+The writer flushes every row, so a crash or Ctrl-C leaves a complete,
+readable file; the sidecar is written at the start and completed at the end.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..errors import InputError
+
+REQUIRED_COLUMNS = (
+    "t", "x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz",
+    "ref_x", "ref_y", "ref_z", "cmd_thrust", "cmd_wx", "cmd_wy", "cmd_wz",
+)
+OPTIONAL_COLUMNS = (
+    "t_host", "t_vehicle", "m1", "m2", "m3", "m4", "rpm1", "rpm2", "rpm3", "rpm4", "vbat", "ax", "ay", "az",
+)
+
+
+def sidecar_path(csv_path: str | Path) -> Path:
+    """The YAML sidecar that belongs to a log CSV."""
+    return Path(csv_path).with_suffix(".yaml")
+
+
+class FlightLogWriter:
+    """Writes a flight log row by row; use as a context manager or call :meth:`close`."""
+
+    def __init__(self, path: str | Path, extra_columns: tuple[str, ...] = (), meta: dict | None = None):
+        unknown = [c for c in extra_columns if c not in OPTIONAL_COLUMNS]
+        if unknown:
+            raise ValueError(f"unknown flight-log column {unknown[0]!r}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.columns = REQUIRED_COLUMNS + tuple(c for c in OPTIONAL_COLUMNS if c in extra_columns)
+        self.meta = dict(meta or {})
+        self.rows = 0
+        self._file = open(self.path, "w", newline="", buffering=1)
+        self._file.write(",".join(self.columns) + "\n")
+        self._write_sidecar(complete=False)
+
+    def write(self, row: dict[str, float]) -> None:
+        """Append one row; missing optional values are written empty."""
+        self._file.write(",".join(_fmt(row.get(c)) for c in self.columns) + "\n")
+        self.rows += 1
+
+    def close(self, summary: dict | None = None) -> None:
+        """Flush, close and complete the sidecar with ``summary``. Safe to call twice."""
+        if self._file.closed:
+            return
+        self._file.flush()
+        self._file.close()
+        if summary:
+            self.meta["summary"] = summary
+        self._write_sidecar(complete=True)
+
+    def _write_sidecar(self, complete: bool) -> None:
+        meta = {**self.meta, "log": self.path.name, "rows": self.rows, "complete": complete}
+        sidecar_path(self.path).write_text(yaml.safe_dump(_plain(meta), sort_keys=False))
+
+    def __enter__(self) -> "FlightLogWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _fmt(v: float | None) -> str:
+    if v is None:
+        return ""
+    return repr(float(v)) if math.isfinite(float(v)) else str(float(v))
+
+
+def _plain(x):
+    """Make numpy scalars and tuples YAML-safe."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+@dataclass
+class FlightLog:
+    """A flight log in memory: ``columns`` maps names to float arrays of equal length; ``meta`` the sidecar."""
+
+    columns: dict[str, np.ndarray]
+    meta: dict = field(default_factory=dict)
+    path: Path | None = None
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.columns
+
+    def __len__(self) -> int:
+        return len(self.columns["t"])
+
+    def stack(self, *names: str) -> np.ndarray:
+        """(N, len(names)) array of the named columns."""
+        return np.stack([self.columns[n] for n in names], axis=-1)
+
+
+def read_flight_log(path: str | Path) -> FlightLog:
+    """Read a flight-log CSV (and its sidecar if present). Raises InputError naming the problem.
+
+    A final line cut short by a crash is dropped with a note in ``meta['truncated_rows']``.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"flight log {p}: not found")
+    text = p.read_text(errors="replace")
+    if not text.strip():
+        raise InputError(f"flight log {p}: empty file")
+    reader = csv.reader(io.StringIO(text))
+    header = [h.strip() for h in next(reader)]
+    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    if missing:
+        raise InputError(f"flight log {p}: missing column {missing[0]!r}")
+    rows = list(reader)
+    truncated = 0
+    if rows and len(rows[-1]) != len(header) and not text.endswith("\n"):
+        rows.pop()
+        truncated = 1
+    data = np.full((len(rows), len(header)), np.nan)
+    for i, row in enumerate(rows):
+        if len(row) != len(header):
+            raise InputError(f"flight log {p}: line {i + 2} has {len(row)} fields, expected {len(header)}")
+        for j, cell in enumerate(row):
+            if cell == "":
+                continue
+            try:
+                data[i, j] = float(cell)
+            except ValueError:
+                raise InputError(f"flight log {p}: line {i + 2}, column {header[j]!r}: {cell!r} is not a number") from None
+    if len(rows) == 0:
+        raise InputError(f"flight log {p}: no data rows")
+    meta = {}
+    side = sidecar_path(p)
+    if side.is_file():
+        try:
+            meta = yaml.safe_load(side.read_text()) or {}
+        except yaml.YAMLError:
+            raise InputError(f"flight log {p}: sidecar {side.name} is malformed YAML") from None
+    meta["truncated_rows"] = truncated
+    cols = {h: data[:, j] for j, h in enumerate(header) if not (h in OPTIONAL_COLUMNS and np.isnan(data[:, j]).all())}
+    return FlightLog(columns=cols, meta=meta, path=p)

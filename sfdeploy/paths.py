@@ -1,0 +1,27 @@
+"""Where the shipped files live, and how user paths are resolved.
+
+The repository's top-level folders (``calibration/``, ``policies/``,
+``firmware_params/``) ship beside the package. A relative path given by a user
+is taken from the current directory first, then from the repository root, so
+``--vehicle calibration/crazyflie21_simpleflight.yaml`` works from anywhere.
+"""
+
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CALIBRATION_DIR = REPO_ROOT / "calibration"
+POLICIES_DIR = REPO_ROOT / "policies"
+FIRMWARE_PARAMS_DIR = REPO_ROOT / "firmware_params"
+
+DEFAULT_VEHICLE = CALIBRATION_DIR / "crazyflie21_simpleflight.yaml"
+DEFAULT_POLICY = POLICIES_DIR / "simpleflight_released"
+SIMPLEFLIGHT_CHECKPOINT = REPO_ROOT.parent / "shared" / "reference" / "simpleflight" / "deploy.pt"
+
+
+def resolve(path: str | Path) -> Path:
+    """A user path: as given if it exists, else under the repository root if it exists there, else as given."""
+    p = Path(path).expanduser()
+    if p.exists() or p.is_absolute():
+        return p
+    candidate = REPO_ROOT / p
+    return candidate if candidate.exists() else p

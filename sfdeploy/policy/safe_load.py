@@ -1,0 +1,49 @@
+"""Reading checkpoints without running code from them.
+
+Everything goes through ``torch.load(weights_only=True)``: only tensors,
+containers and allow-listed globals are rebuilt; a pickle that names any other
+global (``os.system``, a ``__reduce__`` payload...) is refused. The released
+SimpleFlight checkpoint pickles tensordict classes; those names are mapped to
+inert stand-ins that only hold the pickled state, so tensordict is not needed.
+"""
+
+import pickle
+import re
+import zipfile
+from pathlib import Path
+
+import torch
+
+from ..errors import InputError, UnsafeCheckpointError
+
+
+class InertObject:
+    """Stand-in for a pickled class: keeps the pickled state, runs nothing."""
+
+    def __setstate__(self, state: object) -> None:
+        self.__dict__["pickled_state"] = state
+
+
+TENSORDICT_STAND_INS = [
+    (InertObject, "tensordict.tensordict.TensorDict"),
+    (InertObject, "tensordict.nn.params.TensorDictParams"),
+    (dict, "tensordict.utils._StringOnlyDict"),
+]
+
+
+def safe_torch_load(path: str | Path, extra_globals: list | None = None) -> object:
+    """torch.load with weights_only=True on CPU; one-line errors for missing, truncated and unsafe files."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"checkpoint {p}: not found")
+    if not zipfile.is_zipfile(p):
+        raise InputError(f"checkpoint {p}: truncated or not a torch zip checkpoint")
+    try:
+        with torch.serialization.safe_globals(extra_globals or []):
+            return torch.load(p, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        names = re.findall(r"GLOBAL ([\w.]+)|global: ([\w.]+)|`([\w.]+)`", str(e))
+        name = next((n for group in names for n in group if n and "." in n), "a global outside the allow-list")
+        raise UnsafeCheckpointError(f"checkpoint {p}: refused, it would load {name} (possible code execution)") from None
+    except (RuntimeError, EOFError, KeyError, zipfile.BadZipFile, ValueError) as e:
+        raise InputError(f"checkpoint {p}: truncated or corrupt ({str(e).splitlines()[0][:80]})") from None

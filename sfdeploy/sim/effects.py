@@ -1,0 +1,361 @@
+"""Physical effects: named, switchable terms with their own parameters.
+
+Every effect is off unless named in a vehicle file (``effects:``), on the
+command line (``--effects``) or in code. The same classes serve the simulator,
+the model check and training, so a term means the same thing everywhere.
+
+An effect sees :class:`EffectInputs` (state, rotor speeds, per-motor thrust,
+battery voltage, time) and may contribute any of:
+- ``thrust_scale``: (B, 4) factor on each motor's thrust,
+- ``thrust_add``: (B, 4) N added to each motor's thrust,
+- ``force_body``: (B, 3) N in the body frame FLU,
+- ``force_world``: (B, 3) N in the world frame ENU,
+- ``torque_body``: (B, 3) N m in the body frame,
+and may hold state that ``advance`` moves forward (wind, battery). Two act on
+signals instead of forces: ``latency`` delays the command, ``state_noise``
+perturbs what the controller observes.
+
+Spec strings (CLI): ``rotor_drag:k_d=2e-6,ground_effect,motor_asymmetry:scale=1.05/0.95/1/1``
+— effects separated by commas, a new effect starts at a bare name or ``name:``,
+``key=value`` items after it belong to it, vector values separated by ``/``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import torch
+
+from ..errors import InputError
+
+
+@dataclass(frozen=True)
+class Param:
+    """One effect parameter: default, plausible range, unit and length (1 = scalar)."""
+
+    default: float | tuple[float, ...]
+    lo: float
+    hi: float
+    unit: str
+    size: int = 1
+    doc: str = ""
+
+
+@dataclass
+class EffectInputs:
+    """What an effect sees, all (B, ...) tensors.
+
+    p, v: world position (m) and velocity (m/s); q: (B, 4) attitude (w, x, y, z) body -> world;
+    v_body: velocity in the body frame (m/s); w: body rates (rad/s); rotor_speed: (B, 4) rad/s;
+    motor_thrust: (B, 4) k_f omega^2 in N before any effect; vbat: (B,) V; t: (B,) s.
+    """
+
+    p: torch.Tensor
+    v: torch.Tensor
+    q: torch.Tensor
+    v_body: torch.Tensor
+    w: torch.Tensor
+    rotor_speed: torch.Tensor
+    motor_thrust: torch.Tensor
+    vbat: torch.Tensor
+    t: torch.Tensor
+
+
+class Effect:
+    """Base class. Subclasses set ``name``, ``summary``, ``params`` and override hooks."""
+
+    name: ClassVar[str]
+    summary: ClassVar[str]
+    regime: ClassVar[str] = ""
+    params: ClassVar[dict[str, Param]] = {}
+
+    def __init__(self, **values: float | list[float] | tuple[float, ...]):
+        self.values: dict[str, float | tuple[float, ...]] = {}
+        for key, spec in self.params.items():
+            self.values[key] = _check_param(self.name, key, spec, values.pop(key, spec.default))
+        if values:
+            bad = next(iter(values))
+            raise InputError(
+                f"{self.name}.{bad}: unknown parameter (known: {', '.join(self.params) or 'none'})"
+            )
+
+    def __getattr__(self, key: str):
+        values = self.__dict__.get("values", {})
+        if key in values:
+            return values[key]
+        raise AttributeError(key)
+
+    def tensor(self, key: str, like: torch.Tensor) -> torch.Tensor:
+        """A parameter as a tensor on ``like``'s device and dtype."""
+        return torch.as_tensor(self.values[key], dtype=like.dtype, device=like.device)
+
+    def to_dict(self) -> dict:
+        """Parameter values, vectors as lists (the YAML form)."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.values.items()}
+
+    # -- hooks (defaults: no contribution) ----------------------------------
+    def reset(self, batch: int, device: torch.device, generator: torch.Generator | None,
+              env_ids: torch.Tensor | None = None) -> None:
+        """Reset internal state for all envs or ``env_ids``."""
+
+    def advance(self, dt: float, x: EffectInputs, generator: torch.Generator | None) -> None:
+        """Move internal state forward by dt seconds."""
+
+    def thrust_scale(self, x: EffectInputs) -> torch.Tensor | None:
+        return None
+
+    def thrust_add(self, x: EffectInputs) -> torch.Tensor | None:
+        return None
+
+    def force_body(self, x: EffectInputs) -> torch.Tensor | None:
+        return None
+
+    def force_world(self, x: EffectInputs) -> torch.Tensor | None:
+        return None
+
+    def torque_body(self, x: EffectInputs) -> torch.Tensor | None:
+        return None
+
+
+def _check_param(effect: str, key: str, spec: Param, value) -> float | tuple[float, ...]:
+    name = f"{effect}.{key}"
+    if spec.size == 1:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(f"{name}: expected a number in {spec.unit}, got {value!r}")
+        if not spec.lo <= value <= spec.hi:
+            raise InputError(f"{name}: {value} {spec.unit} is outside {spec.lo}..{spec.hi} {spec.unit}")
+        return float(value)
+    if not isinstance(value, (list, tuple)) or len(value) != spec.size:
+        raise InputError(f"{name}: expected {spec.size} numbers in {spec.unit}, got {value!r}")
+    return tuple(_check_param(effect, f"{key}[{i}]", Param(0.0, spec.lo, spec.hi, spec.unit), v)
+                 for i, v in enumerate(value))
+
+
+# ---------------------------------------------------------------------------
+# The effects
+# ---------------------------------------------------------------------------
+
+
+class RotorDrag(Effect):
+    name = "rotor_drag"
+    summary = ("blade flapping and induced drag: each spinning rotor pushes back against the "
+               "in-plane airspeed, F_xy = -k_d (sum omega) v_body,xy")
+    regime = "grows with horizontal speed"
+    params = {"k_d": Param(1.8e-6, 0.0, 1e-3, "N/((rad/s)(m/s))", doc="rotor drag coefficient")}
+
+    def force_body(self, x: EffectInputs) -> torch.Tensor:
+        f = -self.k_d * x.rotor_speed.sum(-1, keepdim=True) * x.v_body
+        return f * f.new_tensor([1.0, 1.0, 0.0])
+
+
+class InducedInflow(Effect):
+    name = "induced_inflow"
+    summary = ("climbing rotors see a higher inflow and lose thrust: "
+               "F_z = -k_z (sum omega) v_body,z")
+    regime = "grows with climb/descent speed"
+    params = {"k_z": Param(7.55e-7, 0.0, 1e-3, "N/((rad/s)(m/s))", doc="inflow coefficient")}
+
+    def force_body(self, x: EffectInputs) -> torch.Tensor:
+        f = -self.k_z * x.rotor_speed.sum(-1, keepdim=True) * x.v_body
+        return f * f.new_tensor([0.0, 0.0, 1.0])
+
+
+class GroundEffect(Effect):
+    name = "ground_effect"
+    summary = ("near the ground the rotor wake is blocked and thrust rises (Cheeseman-Bennett): "
+               "T_IGE/T = 1 / (1 - (R / 4z)^2)")
+    regime = "height below a few rotor radii"
+    params = {
+        "rotor_radius": Param(0.023, 1e-3, 1.0, "m"),
+        "ground_z": Param(0.0, -100.0, 100.0, "m", doc="height of the ground in the world frame"),
+    }
+
+    def thrust_scale(self, x: EffectInputs) -> torch.Tensor:
+        # rotor plane height above ground, clamped at R/2 (factor at most 4/3)
+        h = (x.p[:, 2:3] - self.ground_z).clamp_min(self.rotor_radius / 2)
+        ratio = self.rotor_radius / (4 * h)
+        return (1.0 / (1.0 - ratio * ratio)).expand_as(x.motor_thrust)
+
+
+class BatterySag(Effect):
+    name = "battery_sag"
+    summary = ("the battery voltage falls with time and load, and motor thrust falls with it "
+               "(thrust ~ (vbat/v_nominal)^exponent at a fixed command)")
+    regime = "late in the flight and at high thrust"
+    params = {
+        "v_full": Param(4.15, 1.0, 60.0, "V", doc="open-circuit voltage at t = 0"),
+        "drain": Param(0.002, 0.0, 1.0, "V/s", doc="voltage lost per second of flight"),
+        "load_drop": Param(0.3, 0.0, 10.0, "V", doc="voltage drop at full collective thrust"),
+        "v_nominal": Param(4.0, 1.0, 60.0, "V", doc="voltage at which the thrust map holds"),
+        "exponent": Param(2.0, 0.0, 4.0, "", doc="thrust ~ v^exponent"),
+    }
+
+    def voltage(self, x: EffectInputs, max_thrust_per_motor: float) -> torch.Tensor:
+        """Loaded battery voltage in V."""
+        load = x.motor_thrust.sum(-1) / (4 * max_thrust_per_motor)
+        return self.v_full - self.drain * x.t - self.load_drop * load
+
+    scales_thrust = True  # False when the vehicle's thrust map already takes the voltage
+
+    def thrust_scale(self, x: EffectInputs) -> torch.Tensor | None:
+        if not self.scales_thrust:
+            return None
+        return ((x.vbat / self.v_nominal) ** self.exponent).unsqueeze(-1).expand_as(x.motor_thrust)
+
+
+class MotorAsymmetry(Effect):
+    name = "motor_asymmetry"
+    summary = "motors and propellers differ: each motor's thrust is scaled by its own factor"
+    regime = "shows as a constant torque, largest at high thrust"
+    params = {"scale": Param((1.0, 1.0, 1.0, 1.0), 0.5, 1.5, "", size=4, doc="per-motor thrust factor")}
+
+    def thrust_scale(self, x: EffectInputs) -> torch.Tensor:
+        return self.tensor("scale", x.motor_thrust).expand_as(x.motor_thrust)
+
+
+class ThrustLinearTerm(Effect):
+    name = "thrust_linear_term"
+    summary = "the thrust curve is not purely quadratic in rotor speed: f = k_f omega^2 + k_lin omega"
+    regime = "most visible at low rotor speeds"
+    params = {"k_lin": Param(0.0, -1e-2, 1e-2, "N/(rad/s)")}
+
+    def thrust_add(self, x: EffectInputs) -> torch.Tensor:
+        return self.k_lin * x.rotor_speed
+
+
+class ComOffset(Effect):
+    name = "com_offset"
+    summary = "the centre of mass is not at the rotor centre: thrust makes a torque -r_com x F"
+    regime = "constant torque that grows with thrust"
+    params = {"offset": Param((0.0, 0.0, 0.0), -0.5, 0.5, "m", size=3, doc="CoM position in FLU")}
+
+    def torque_body(self, x: EffectInputs) -> torch.Tensor:
+        r = self.tensor("offset", x.p).expand_as(x.p)
+        thrust = torch.zeros_like(x.p)
+        thrust[:, 2] = x.motor_thrust.sum(-1)
+        return -torch.cross(r, thrust, dim=-1)
+
+
+class ConstantForce(Effect):
+    name = "constant_force"
+    summary = "a constant external force (a tether, a draught, a mis-estimated mass)"
+    regime = "everywhere, independent of the state"
+    params = {"force": Param((0.0, 0.0, 0.0), -100.0, 100.0, "N", size=3, doc="force in the world frame")}
+
+    def force_world(self, x: EffectInputs) -> torch.Tensor:
+        return self.tensor("force", x.p).expand_as(x.p)
+
+
+class LinearDrag(Effect):
+    name = "linear_drag"
+    summary = "airframe drag proportional to velocity: F = -c v (world frame)"
+    regime = "grows with speed"
+    params = {
+        "c_xy": Param(0.01, 0.0, 100.0, "N/(m/s)"),
+        "c_z": Param(0.0, 0.0, 100.0, "N/(m/s)"),
+    }
+
+    def force_world(self, x: EffectInputs) -> torch.Tensor:
+        return -x.v * x.v.new_tensor([self.c_xy, self.c_xy, self.c_z])
+
+
+class Wind(Effect):
+    name = "wind"
+    summary = ("a steady wind with gusts (Ornstein-Uhlenbeck per axis) pushing on the airframe: "
+               "F = c_wind * v_wind")
+    regime = "random, independent of the vehicle's own motion"
+    params = {
+        "mean": Param((0.0, 0.0, 0.0), -30.0, 30.0, "m/s", size=3),
+        "gust_std": Param(0.5, 0.0, 30.0, "m/s"),
+        "gust_time": Param(1.0, 1e-3, 100.0, "s", doc="gust correlation time"),
+        "c_wind": Param(0.01, 0.0, 100.0, "N/(m/s)", doc="force per m/s of wind"),
+    }
+
+    def reset(self, batch, device, generator, env_ids=None) -> None:
+        n = batch if env_ids is None else len(env_ids)
+        mean = torch.as_tensor(self.mean, device=device)
+        fresh = mean + torch.randn(n, 3, generator=generator, device=device) * self.gust_std
+        if env_ids is None:
+            self.wind = fresh
+        else:
+            self.wind[env_ids] = fresh.to(self.wind.dtype)
+
+    def advance(self, dt, x, generator) -> None:
+        if self.wind.dtype != x.v.dtype:
+            self.wind = self.wind.to(x.v.dtype)
+        a = math.exp(-dt / self.gust_time)
+        noise = torch.randn(self.wind.shape, generator=generator, device=self.wind.device, dtype=self.wind.dtype)
+        mean = self.tensor("mean", self.wind)
+        self.wind = mean + a * (self.wind - mean) + self.gust_std * math.sqrt(1 - a * a) * noise
+
+    def force_world(self, x: EffectInputs) -> torch.Tensor:
+        return self.c_wind * self.wind
+
+
+class Latency(Effect):
+    name = "latency"
+    summary = "the command reaches the motors late (radio, firmware queues): a pure delay"
+    regime = "shows in fast manoeuvres"
+    params = {"delay": Param(0.01, 0.0, 0.5, "s", doc="rounded to whole control periods")}
+
+
+class StateNoise(Effect):
+    name = "state_noise"
+    summary = "the state estimate the controller sees is noisy (Gaussian, per component)"
+    regime = "everywhere"
+    params = {
+        "pos_std": Param(0.002, 0.0, 1.0, "m"),
+        "vel_std": Param(0.01, 0.0, 10.0, "m/s"),
+        "att_std": Param(0.005, 0.0, 1.0, "rad"),
+        "rate_std": Param(0.02, 0.0, 10.0, "rad/s"),
+    }
+
+
+EFFECTS: dict[str, type[Effect]] = {
+    cls.name: cls
+    for cls in (RotorDrag, InducedInflow, GroundEffect, BatterySag, MotorAsymmetry, ThrustLinearTerm,
+                ComOffset, ConstantForce, LinearDrag, Wind, Latency, StateNoise)
+}
+
+
+def make_effect(name: str, params: dict | None = None) -> Effect:
+    """Instantiate a named effect with (validated) parameters."""
+    if name not in EFFECTS:
+        raise InputError(f"effect {name!r}: unknown (known: {', '.join(EFFECTS)})")
+    return EFFECTS[name](**(params or {}))
+
+
+def validate_effects(effects: dict, field: str = "effects") -> list[Effect]:
+    """Build every effect of a ``{name: params}`` mapping; errors are prefixed with ``field``."""
+    try:
+        return [make_effect(name, params) for name, params in effects.items()]
+    except InputError as e:
+        raise InputError(f"{field}.{e}") from None
+
+
+def parse_effects_spec(spec: str) -> dict[str, dict]:
+    """Parse a CLI spec such as ``rotor_drag:k_d=2e-6,ground_effect`` into ``{name: params}``."""
+    out: dict[str, dict] = {}
+    current: str | None = None
+    for token in (t.strip() for t in spec.split(",")):
+        if not token:
+            continue
+        if ":" in token or "=" not in token:
+            current, _, token = token.partition(":")
+            if current in out:
+                raise InputError(f"--effects: {current} given twice")
+            out[current] = {}
+            if not token:
+                continue
+        if current is None:
+            raise InputError(f"--effects: {token!r} must follow an effect name")
+        key, _, value = token.partition("=")
+        try:
+            nums = [float(v) for v in value.split("/")]
+        except ValueError:
+            raise InputError(f"--effects: {current}.{key}={value!r} is not a number") from None
+        out[current][key] = nums[0] if len(nums) == 1 else nums
+    validate_effects(out, field="--effects")
+    return out

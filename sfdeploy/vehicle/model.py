@@ -1,0 +1,330 @@
+"""Vehicle model files (``calibration/*.yaml``): load, validate, save.
+
+A vehicle model holds the rigid body (mass, inertia), the rotors (geometry,
+spin directions, k_f, k_m, maximum speed, time constant), the thrust map from
+motor command to thrust, the battery range, the onboard rate controller that
+turns body-rate setpoints into motor commands, the physical effects switched
+on for this vehicle, and where each fitted value came from (provenance).
+
+Every field is validated on load; an error names the field and what is wrong.
+Units are SI throughout; angles in the file are degrees (``*_deg`` keys).
+"""
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+import yaml
+
+from ..errors import InputError
+from ..units import GRAVITY, deg_to_rad
+from .thrust_map import ThrustMap
+
+RATE_CONTROLLER_KINDS = ("crazyflie_pid", "px4_rate")
+
+
+@dataclass(frozen=True)
+class RateControllerConfig:
+    """The vehicle's onboard body-rate controller.
+
+    ``crazyflie_pid``: the Crazyflie firmware ``pid_rate`` controller working in
+    deg/s with outputs in PWM units (+-output_limit), followed by the mixer.
+    ``px4_rate``: PX4's mc_rate_control, gains acting on rad/s with outputs as
+    normalised torque (see :mod:`sfdeploy.sim.rate_control`).
+    ``rate_hz`` is how often it runs: 100 (SimpleFlight training) or 500 (firmware).
+    """
+
+    kind: str
+    rate_hz: float
+    kp: tuple[float, float, float]
+    ki: tuple[float, float, float]
+    kd: tuple[float, float, float]
+    i_limit: tuple[float, float, float]
+    output_limit: float
+
+    def to_dict(self) -> dict:
+        """The YAML form."""
+        return {
+            "kind": self.kind,
+            "rate_hz": self.rate_hz,
+            "kp": list(self.kp),
+            "ki": list(self.ki),
+            "kd": list(self.kd),
+            "i_limit": list(self.i_limit),
+            "output_limit": self.output_limit,
+        }
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """A quadrotor model in SI units; body frame FLU.
+
+    Rotor i sits at ``arm_length`` from the centre at angle ``rotor_angles_deg[i]``
+    from body x, counter-clockwise seen from above. ``rotor_directions[i]`` is the
+    spin direction about body +z (+1 counter-clockwise seen from above); the drag
+    moment of rotor i on the body is ``-direction * k_m * omega^2`` about z.
+    """
+
+    name: str
+    mass: float  # kg
+    inertia: tuple[tuple[float, float, float], ...]  # kg m^2, 3x3, body frame
+    arm_length: float  # m
+    rotor_angles_deg: tuple[float, ...]  # deg
+    rotor_directions: tuple[int, ...]
+    k_f: float  # N / (rad/s)^2
+    k_m: float  # N m / (rad/s)^2
+    max_rotor_speed: float  # rad/s
+    motor_time_constant: float  # s, spin-up (and spin-down unless given)
+    motor_time_constant_down: float | None  # s, spin-down if different
+    thrust_map: ThrustMap
+    battery_nominal: float  # V, used where no measurement exists
+    battery_range: tuple[float, float]  # V, plausible readings of a healthy battery
+    rate_controller: RateControllerConfig
+    effects: dict = field(default_factory=dict)  # effect name -> parameter dict
+    description: str = ""
+    provenance: dict = field(default_factory=dict)  # field -> {source, date, method}
+
+    # -- derived quantities -------------------------------------------------
+    @property
+    def gravity(self) -> float:
+        """m/s^2."""
+        return GRAVITY
+
+    @property
+    def weight(self) -> float:
+        """m g in N."""
+        return self.mass * GRAVITY
+
+    def rotor_positions(self, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        """(4, 3) rotor hub positions in the body frame FLU, m."""
+        a = deg_to_rad(torch.tensor(self.rotor_angles_deg, dtype=torch.float64))
+        pos = torch.stack((torch.cos(a), torch.sin(a), torch.zeros_like(a)), dim=-1) * self.arm_length
+        return pos.to(dtype)
+
+    def inertia_tensor(self, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        """(3, 3) inertia in kg m^2, body frame."""
+        return torch.tensor(self.inertia, dtype=dtype)
+
+    def motor_thrust_max(self, vbat: float | None = None) -> float:
+        """Thrust of one motor at full command, N."""
+        v = self.battery_nominal if vbat is None else vbat
+        return float(self.thrust_map.thrust(torch.tensor(1.0, dtype=torch.float64), v))
+
+    def max_collective_thrust(self, vbat: float | None = None) -> float:
+        """Collective thrust at full command on all motors, N."""
+        return len(self.rotor_directions) * self.motor_thrust_max(vbat)
+
+    def hover_command(self) -> float:
+        """Motor command fraction that holds the vehicle in hover at nominal voltage."""
+        per_motor = torch.tensor(self.weight / len(self.rotor_directions), dtype=torch.float64)
+        return float(self.thrust_map.command(per_motor, self.battery_nominal))
+
+    def with_changes(self, **changes: Any) -> "VehicleModel":
+        """A copy with some fields replaced (validated again)."""
+        return vehicle_from_dict(vehicle_to_dict(replace(self, **changes)))
+
+    def to_dict(self) -> dict:
+        """The YAML form."""
+        return vehicle_to_dict(self)
+
+
+# ---------------------------------------------------------------------------
+# Validation helpers: each names the field that is wrong.
+# ---------------------------------------------------------------------------
+
+
+def _number(d: dict, key: str, lo: float, hi: float, unit: str, prefix: str = "") -> float:
+    name = prefix + key
+    if key not in d:
+        raise InputError(f"{name}: missing (expected a number in {unit})")
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise InputError(f"{name}: expected a number in {unit}, got {v!r}")
+    if not lo <= v <= hi:
+        raise InputError(f"{name}: {v} {unit} is outside the plausible range {lo}..{hi} {unit}")
+    return float(v)
+
+
+def _vector(d: dict, key: str, n: int, lo: float, hi: float, unit: str, prefix: str = "") -> tuple[float, ...]:
+    name = prefix + key
+    if key not in d:
+        raise InputError(f"{name}: missing (expected a list of {n} numbers in {unit})")
+    v = d[key]
+    if not isinstance(v, list) or len(v) != n:
+        raise InputError(f"{name}: expected a list of {n} numbers in {unit}, got {v!r}")
+    out = []
+    for i, x in enumerate(v):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise InputError(f"{name}[{i}]: expected a number in {unit}, got {x!r}")
+        if not lo <= x <= hi:
+            raise InputError(f"{name}[{i}]: {x} {unit} is outside the plausible range {lo}..{hi} {unit}")
+        out.append(float(x))
+    return tuple(out)
+
+
+def _inertia(d: dict) -> tuple[tuple[float, float, float], ...]:
+    v = d.get("inertia")
+    if isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) for x in v):
+        diag = _vector(d, "inertia", 3, 1e-8, 10.0, "kg m^2")
+        J = [[diag[0], 0.0, 0.0], [0.0, diag[1], 0.0], [0.0, 0.0, diag[2]]]
+    elif isinstance(v, list) and len(v) == 3 and all(isinstance(r, list) and len(r) == 3 for r in v):
+        J = [list(_vector({"row": r}, "row", 3, -10.0, 10.0, "kg m^2", f"inertia[{i}].")) for i, r in enumerate(v)]
+        for i in range(3):
+            for j in range(3):
+                if abs(J[i][j] - J[j][i]) > 1e-12 + 1e-6 * abs(J[i][j]):
+                    raise InputError(f"inertia: not symmetric at [{i}][{j}]")
+    else:
+        raise InputError(f"inertia: expected 3 diagonal values or a 3x3 list in kg m^2, got {v!r}")
+    eig = torch.linalg.eigvalsh(torch.tensor(J, dtype=torch.float64))
+    if eig.min() <= 0:
+        raise InputError("inertia: not positive definite")
+    if (eig.sum() - 2 * eig.max()) < -1e-12:
+        raise InputError("inertia: violates the triangle inequality of principal moments (not a physical body)")
+    return tuple(tuple(r) for r in J)
+
+
+def _rate_controller(d: object) -> RateControllerConfig:
+    if not isinstance(d, dict):
+        raise InputError("rate_controller: expected a mapping")
+    kind = d.get("kind")
+    if kind not in RATE_CONTROLLER_KINDS:
+        raise InputError(f"rate_controller.kind: {kind!r} is not one of {', '.join(RATE_CONTROLLER_KINDS)}")
+    p = "rate_controller."
+    return RateControllerConfig(
+        kind=kind,
+        rate_hz=_number(d, "rate_hz", 50.0, 2000.0, "Hz", p),
+        kp=_vector(d, "kp", 3, 0.0, 1e4, "", p),
+        ki=_vector(d, "ki", 3, 0.0, 1e4, "", p),
+        kd=_vector(d, "kd", 3, 0.0, 1e3, "", p),
+        i_limit=_vector(d, "i_limit", 3, 0.0, 1e4, "", p),
+        output_limit=_number(d, "output_limit", 1e-3, 1e6, "", p),
+    )
+
+
+_KNOWN_KEYS = {
+    "name", "description", "mass", "inertia", "arm_length", "rotor_angles_deg", "rotor_directions",
+    "k_f", "k_m", "max_rotor_speed", "motor_time_constant", "motor_time_constant_down", "thrust_map",
+    "battery", "rate_controller", "effects", "provenance",
+}
+
+
+def vehicle_from_dict(d: object) -> VehicleModel:
+    """Validate a parsed YAML mapping and build the model."""
+    if not isinstance(d, dict):
+        raise InputError("vehicle file: expected a YAML mapping at the top level")
+    unknown = sorted(set(d) - _KNOWN_KEYS)
+    if unknown:
+        raise InputError(f"{unknown[0]}: unknown field (known: {', '.join(sorted(_KNOWN_KEYS))})")
+    name = d.get("name")
+    if not isinstance(name, str) or not name:
+        raise InputError("name: missing or not a string")
+    dirs = d.get("rotor_directions")
+    if dirs is None:
+        raise InputError("rotor_directions: missing (expected 4 values each -1 or 1)")
+    if not isinstance(dirs, list) or len(dirs) != 4 or any(x not in (-1, 1) for x in dirs):
+        raise InputError(f"rotor_directions: expected 4 values each -1 or 1, got {dirs!r}")
+    if sum(dirs) != 0:
+        raise InputError("rotor_directions: two rotors must spin each way")
+    k_f = _number(d, "k_f", 1e-12, 1e-2, "N/(rad/s)^2")
+    max_speed = _number(d, "max_rotor_speed", 10.0, 1e5, "rad/s")
+    tau_down = d.get("motor_time_constant_down")
+    battery = d.get("battery")
+    if not isinstance(battery, dict):
+        raise InputError("battery: expected a mapping with nominal_voltage and voltage_range")
+    vrange = _vector(battery, "voltage_range", 2, 0.5, 60.0, "V", "battery.")
+    if vrange[0] >= vrange[1]:
+        raise InputError("battery.voltage_range: the minimum must be below the maximum")
+    nominal = _number(battery, "nominal_voltage", vrange[0], vrange[1], "V", "battery.")
+    effects = d.get("effects") or {}
+    if not isinstance(effects, dict) or not all(isinstance(v, dict) for v in effects.values()):
+        raise InputError("effects: expected a mapping of effect name -> parameter mapping")
+    provenance = d.get("provenance") or {}
+    if not isinstance(provenance, dict):
+        raise InputError("provenance: expected a mapping of field -> {source, date, method}")
+    model = VehicleModel(
+        name=name,
+        description=str(d.get("description", "")),
+        mass=_number(d, "mass", 1e-3, 100.0, "kg"),
+        inertia=_inertia(d),
+        arm_length=_number(d, "arm_length", 1e-3, 5.0, "m"),
+        rotor_angles_deg=_vector(d, "rotor_angles_deg", 4, -360.0, 360.0, "deg"),
+        rotor_directions=tuple(int(x) for x in dirs),
+        k_f=k_f,
+        k_m=_number(d, "k_m", 0.0, 1e-3, "N m/(rad/s)^2"),
+        max_rotor_speed=max_speed,
+        motor_time_constant=_number(d, "motor_time_constant", 1e-4, 2.0, "s"),
+        motor_time_constant_down=None
+        if tau_down is None
+        else _number(d, "motor_time_constant_down", 1e-4, 2.0, "s"),
+        thrust_map=ThrustMap.from_dict(d.get("thrust_map"), simpleflight_full_thrust=k_f * max_speed**2),
+        battery_nominal=nominal,
+        battery_range=vrange,
+        rate_controller=_rate_controller(d.get("rate_controller")),
+        effects={str(k): dict(v) for k, v in effects.items()},
+        provenance=dict(provenance),
+    )
+    if model.max_collective_thrust() <= model.weight:
+        raise InputError(
+            f"thrust_map: full thrust {model.max_collective_thrust():.4g} N does not lift the weight "
+            f"{model.weight:.4g} N"
+        )
+    from ..sim.effects import validate_effects  # effects live with the simulator
+
+    validate_effects(model.effects, field="effects")
+    return model
+
+
+def vehicle_to_dict(m: VehicleModel) -> dict:
+    """The YAML mapping of a model (diagonal inertia written as 3 values)."""
+    J = m.inertia
+    diagonal = all(J[i][j] == 0.0 for i in range(3) for j in range(3) if i != j)
+    d: dict[str, Any] = {
+        "name": m.name,
+        "description": m.description,
+        "mass": m.mass,
+        "inertia": [J[0][0], J[1][1], J[2][2]] if diagonal else [list(r) for r in J],
+        "arm_length": m.arm_length,
+        "rotor_angles_deg": list(m.rotor_angles_deg),
+        "rotor_directions": list(m.rotor_directions),
+        "k_f": m.k_f,
+        "k_m": m.k_m,
+        "max_rotor_speed": m.max_rotor_speed,
+        "motor_time_constant": m.motor_time_constant,
+    }
+    if m.motor_time_constant_down is not None:
+        d["motor_time_constant_down"] = m.motor_time_constant_down
+    d["thrust_map"] = m.thrust_map.to_dict()
+    d["battery"] = {"nominal_voltage": m.battery_nominal, "voltage_range": list(m.battery_range)}
+    d["rate_controller"] = m.rate_controller.to_dict()
+    d["effects"] = {k: dict(v) for k, v in m.effects.items()}
+    d["provenance"] = dict(m.provenance)
+    return d
+
+
+def load_vehicle(path: str | Path) -> VehicleModel:
+    """Read and validate a vehicle YAML file; raises InputError naming the problem."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"vehicle file {p}: not found")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise InputError(f"vehicle file {p}: malformed YAML{where}") from None
+    try:
+        return vehicle_from_dict(data)
+    except InputError as e:
+        raise InputError(f"vehicle file {p}: {e}") from None
+
+
+def save_vehicle(model: VehicleModel, path: str | Path, header: str = "") -> Path:
+    """Write a model as YAML (with an optional comment header); returns the path."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    text = yaml.safe_dump(vehicle_to_dict(model), sort_keys=False, default_flow_style=None, width=100)
+    prefix = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
+    p.write_text(prefix + text)
+    return p

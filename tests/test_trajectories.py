@@ -1,0 +1,94 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from sfdeploy.errors import InputError
+from sfdeploy.metrics import summarize, trial_metrics
+from sfdeploy.trajectories import FlightPlan, make_trajectory
+
+
+def _t(traj, n=4001):
+    return torch.linspace(0, traj.duration, n, dtype=torch.float64).expand(traj.batch_size, -1)
+
+
+@pytest.mark.parametrize("speed, period, top", [("slow", 15.0, 0.6), ("normal", 5.5, 1.6), ("fast", 3.5, 2.5)])
+def test_figure_eight(speed, period, top):
+    tr = make_trajectory("figure8", speed, laps=2)
+    assert tr.lap_time == period and tr.duration == 2 * period
+    assert torch.allclose(tr.start(), torch.tensor([[0.0, 0.0, 1.0]]), atol=1e-6)
+    t = torch.tensor([[0.3, 1.7]], dtype=torch.float64)
+    assert torch.allclose(tr.position(t), tr.position(t + period), atol=1e-5)
+    # top speed as in the paper (0.6, 1.6, 2.5 m/s), analytic velocity matches differences
+    assert tr.velocity(_t(tr)).norm(dim=-1).max().item() == pytest.approx(top, rel=0.05)
+    assert torch.allclose(tr.velocity(t), (tr.position(t + 1e-4) - tr.position(t - 1e-4)) / 2e-4, atol=1e-2)
+
+
+def test_pentagram_vertices_and_speed():
+    tr = make_trajectory("pentagram", "slow")
+    chord = 2 * 0.7 * math.sin(math.radians(72))
+    assert tr.lap_time == pytest.approx(5 * chord / 0.5)
+    p = tr.position(torch.tensor([[1.0, 1.0 + chord / 0.5]], dtype=torch.float64))[0]
+    assert torch.allclose(p[0], torch.tensor([0.7, 0.0, 1.0]), atol=1e-5)  # vertex 0 after the run-in
+    v2 = [0.7 * math.cos(math.radians(144)), 0.7 * math.sin(math.radians(144)), 1.0]
+    assert torch.allclose(p[1], torch.tensor(v2), atol=1e-5)  # every second vertex
+    speeds = tr.velocity(torch.linspace(1.2, tr.duration - 0.1, 500, dtype=torch.float64).unsqueeze(0)).norm(dim=-1)
+    assert np.median(speeds.numpy()) == pytest.approx(0.5, rel=1e-3)
+
+
+def test_zigzag_is_seeded_bounded_and_alternating():
+    a = make_trajectory("zigzag", batch_size=3, seed=5)
+    b = make_trajectory("zigzag", batch_size=3, seed=5)
+    c = make_trajectory("zigzag", batch_size=3, seed=6)
+    t = _t(a)
+    assert torch.equal(a.position(t), b.position(t)) and not torch.equal(a.position(t), c.position(t))
+    p = a.position(t)
+    assert p[..., :2].abs().max() <= 1.0 and torch.all(p[..., 2] == 1.0)
+    knots = a.coeffs[0, 0, :6, 0]  # x waypoints alternate in sign
+    assert torch.all(knots[1:-1:2] * knots[2::2] <= 0)
+
+
+def test_polynomial_is_c2_and_slow():
+    tr = make_trajectory("polynomial", batch_size=20, seed=2)
+    t = _t(tr)
+    v = tr.velocity(t)
+    a = tr.acceleration(t)
+    assert v.norm(dim=-1).max() < 1.6 and v.norm(dim=-1).mean() < 0.5
+    assert (a[:, 1:] - a[:, :-1]).abs().max() < 0.1  # no jumps in acceleration
+    assert torch.allclose(tr.start(), torch.tensor([[0.0, 0.0, 1.0]]).expand(20, 3))
+
+
+def test_unknown_trajectory_and_speed():
+    with pytest.raises(InputError, match="unknown"):
+        make_trajectory("circle")
+    with pytest.raises(InputError, match="figure8 takes"):
+        make_trajectory("figure8", "warp")
+
+
+def test_flight_plan_phases():
+    tr = make_trajectory("figure8", "normal")
+    plan = FlightPlan(tr, origin=torch.tensor([0.5, 0.0, 0.0]), takeoff_time=2.0, hover_time=1.0, land_time=2.0)
+    assert plan.track_window == (3.0, 8.5) and plan.duration == 11.5
+    p = lambda t: plan.position(torch.tensor([t], dtype=torch.float64))[0]  # noqa: E731
+    assert torch.allclose(p(0.0), torch.tensor([0.5, 0.0, 0.0]), atol=1e-6)
+    assert torch.allclose(p(2.5), torch.tensor([0.0, 0.0, 1.0]), atol=1e-6)
+    assert torch.allclose(p(11.5), torch.tensor([0.0, 0.0, 0.03]), atol=1e-5)
+    assert plan.phase_at(1.0) == "takeoff" and plan.phase_at(5.0) == "track" and plan.phase_at(10.0) == "land"
+
+
+def test_med_and_failures():
+    ref = np.zeros((100, 3))
+    ref[:, 2] = 1.0
+    pos = ref.copy()
+    pos[:, 0] = 0.03
+    m = trial_metrics(pos, ref, np.ones(100, bool))
+    assert m.med == pytest.approx(0.03) and not m.failed
+    crash = pos.copy()
+    crash[50:, 2] = 0.05
+    assert trial_metrics(crash, ref, np.ones(100, bool)).failed
+    far = pos.copy()
+    far[10, 0] = 1.5
+    assert trial_metrics(far, ref, np.ones(100, bool)).reason == "deviated > 1 m"
+    s = summarize([m, trial_metrics(crash, ref, np.ones(100, bool))])
+    assert s.failures == 1 and s.mean == pytest.approx(0.03) and s.format() == "0.030 (0.000) (1/2 failed)"
