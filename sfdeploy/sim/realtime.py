@@ -1,0 +1,94 @@
+"""A simulated vehicle stepped in wall-clock time in its own thread.
+
+The simulated peers (the CRTP Crazyflie behind ``sfdeploy sim-server`` and the
+MAVLink PX4 behind ``sfdeploy px4-sim``) run one of these: every ``dt`` seconds
+of wall-clock time the thread asks ``command_fn(t)`` for the firmware-level
+command (collective command fraction, body-rate setpoint in rad/s FLU), steps
+the simulator and publishes a snapshot. The protocol side reads snapshots and
+feeds commands without touching the simulator.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from ..types import State
+from .simulator import Simulator
+
+CommandFn = Callable[[float], "tuple[float, tuple[float, float, float]] | None"]
+"""``command_fn(sim_time_s) -> (thrust command fraction, (wx, wy, wz) rad/s)``, or None for motors off."""
+
+
+@dataclass
+class Snapshot:
+    """A consistent copy of the simulated vehicle (batch of one) at simulation time ``t`` s."""
+
+    t: float
+    state: State
+    motor_command: torch.Tensor  # (4,) fractions
+    specific_force: torch.Tensor  # (3,) m/s^2, body frame
+
+
+class RealtimeVehicle:
+    """Steps ``sim`` (batch of one) every ``sim.dt`` seconds of wall-clock time until :meth:`stop`."""
+
+    def __init__(self, sim: Simulator, command_fn: CommandFn, on_step: Callable[[Snapshot], None] | None = None):
+        if sim.batch_size != 1:
+            raise ValueError("RealtimeVehicle runs a batch of one")
+        self.sim = sim
+        self.command_fn = command_fn
+        self.on_step = on_step
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._snapshot = self._take()
+        self.overruns = 0  # steps that started late by more than one period
+
+    def _take(self) -> Snapshot:
+        s = self.sim
+        return Snapshot(float(s.t[0]), s.state.clone(), s.motor_command[0].clone(), s.specific_force[0].clone())
+
+    def snapshot(self) -> Snapshot:
+        with self._lock:
+            return self._snapshot
+
+    def start(self) -> None:
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sfdeploy-sim", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+    def _run(self) -> None:
+        dt = self.sim.dt
+        off = torch.zeros(1), torch.zeros(1, 3)
+        next_t = time.perf_counter()
+        while not self._stop.is_set():
+            cmd = self.command_fn(float(self.sim.t[0]))
+            if cmd is None:
+                thrust, rates = off
+                self.sim.reset_rate_controller()
+            else:
+                thrust, rates = torch.tensor([cmd[0]]), torch.tensor([cmd[1]])
+            self.sim.step(thrust, rates)
+            snap = self._take()
+            with self._lock:
+                self._snapshot = snap
+            if self.on_step is not None:
+                self.on_step(snap)
+            next_t += dt
+            slack = next_t - time.perf_counter()
+            if slack > 0:
+                self._stop.wait(slack)
+            elif slack < -dt:
+                self.overruns += 1
+                next_t = time.perf_counter()
