@@ -138,6 +138,11 @@ def _check_param(effect: str, key: str, spec: Param, value) -> float | tuple[flo
 # ---------------------------------------------------------------------------
 
 
+def _rotor_speed_drag(x: EffectInputs, coeff: float, axes: tuple[float, float, float]) -> torch.Tensor:
+    """-coeff (sum omega) v_body on the selected body axes, N."""
+    return -coeff * x.rotor_speed.sum(-1, keepdim=True) * x.v_body * x.v_body.new_tensor(axes)
+
+
 class RotorDrag(Effect):
     name = "rotor_drag"
     summary = ("blade flapping and induced drag: each spinning rotor pushes back against the "
@@ -146,8 +151,7 @@ class RotorDrag(Effect):
     params = {"k_d": Param(1.8e-6, 0.0, 1e-3, "N/((rad/s)(m/s))", doc="rotor drag coefficient")}
 
     def force_body(self, x: EffectInputs) -> torch.Tensor:
-        f = -self.k_d * x.rotor_speed.sum(-1, keepdim=True) * x.v_body
-        return f * f.new_tensor([1.0, 1.0, 0.0])
+        return _rotor_speed_drag(x, self.k_d, (1.0, 1.0, 0.0))
 
 
 class InducedInflow(Effect):
@@ -158,8 +162,7 @@ class InducedInflow(Effect):
     params = {"k_z": Param(7.55e-7, 0.0, 1e-3, "N/((rad/s)(m/s))", doc="inflow coefficient")}
 
     def force_body(self, x: EffectInputs) -> torch.Tensor:
-        f = -self.k_z * x.rotor_speed.sum(-1, keepdim=True) * x.v_body
-        return f * f.new_tensor([0.0, 0.0, 1.0])
+        return _rotor_speed_drag(x, self.k_z, (0.0, 0.0, 1.0))
 
 
 class GroundEffect(Effect):
