@@ -11,6 +11,8 @@ y = out_z; that is SimpleFlight's mixer for its rotor order and the firmware's
 legacy mixer for the firmware's motor order.
 """
 
+from typing import Protocol
+
 import torch
 
 from ..units import PWM_FULL_SCALE, deg_to_rad, rad_to_deg
@@ -23,6 +25,30 @@ def mixer_matrix(vehicle: VehicleModel, dtype: torch.dtype = torch.float32) -> t
     dirs = torch.tensor(vehicle.rotor_directions, dtype=torch.float64)
     m = torch.stack((torch.sign(pos[:, 1]) / 2, -torch.sign(pos[:, 0]) / 2, -dirs), dim=0)
     return m.to(dtype)
+
+
+class RateController(Protocol):
+    """What the simulator needs from an onboard rate controller (functional; state is a tuple of tensors
+    with the batch as leading dimension, updated in place only by the two reset methods)."""
+
+    def initial_state(self, batch: int, device: torch.device, dtype: torch.dtype) -> tuple[torch.Tensor, ...]:
+        """Controller state for ``batch`` envs at rest."""
+        ...
+
+    def __call__(self, state: tuple[torch.Tensor, ...], thrust_cmd: torch.Tensor, rate_sp: torch.Tensor,
+                 rate: torch.Tensor, dt: float) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        """thrust_cmd (B,) command fraction; rate_sp, rate (B, 3) rad/s FLU; dt s -> (motor commands (B, 4)
+        in [0, 1], new state)."""
+        ...
+
+    def reset_state(self, state: tuple[torch.Tensor, ...], sel, rate: torch.Tensor | None) -> None:
+        """Reset envs ``sel`` (index or slice) in place; ``rate`` (n, 3) rad/s is their current body rate
+        (the D-term memory), None for zero."""
+        ...
+
+    def zero_integral(self, state: tuple[torch.Tensor, ...], sel) -> None:
+        """Zero the integral terms of envs ``sel`` in place (the firmware does this whenever thrust is 0)."""
+        ...
 
 
 class CrazyflieRatePID:
@@ -54,8 +80,16 @@ class CrazyflieRatePID:
         motors = (thrust_cmd.unsqueeze(-1) + out @ self.mix).clamp(0.0, 1.0)
         return motors, (integral, rate)
 
+    def reset_state(self, state: tuple[torch.Tensor, torch.Tensor], sel, rate: torch.Tensor | None) -> None:
+        integral, prev = state
+        integral[sel] = 0.0
+        prev[sel] = 0.0 if rate is None else rate
 
-def make_rate_controller(vehicle: VehicleModel, device: torch.device, dtype: torch.dtype):
+    def zero_integral(self, state: tuple[torch.Tensor, torch.Tensor], sel) -> None:
+        state[0][sel] = 0.0
+
+
+def make_rate_controller(vehicle: VehicleModel, device: torch.device, dtype: torch.dtype) -> RateController:
     """The rate controller named by ``vehicle.rate_controller.kind``."""
     kind = vehicle.rate_controller.kind
     if kind == "crazyflie_pid":

@@ -154,9 +154,7 @@ class Simulator:
         self.t[sel] = 0.0
         self.specific_force[sel] = 0.0
         self.motor_command[sel] = self.vehicle.hover_command() if hover else 0.0
-        integral, prev = self.controller_state
-        integral[sel] = 0.0
-        prev[sel] = s.w[sel]
+        self.controller.reset_state(self.controller_state, sel, s.w[sel])
         hover_cmd = self.vehicle.hover_command() if hover else 0.0
         self._cmd_queue[:, sel] = torch.tensor([hover_cmd, 0.0, 0.0, 0.0], **kw)
         for e in self.effects:
@@ -164,7 +162,7 @@ class Simulator:
 
     def reset_rate_controller(self, env_ids: torch.Tensor | None = None) -> None:
         """Zero the rate controller's integral (the firmware does this whenever thrust is 0)."""
-        self.controller_state[0][slice(None) if env_ids is None else env_ids] = 0.0
+        self.controller.zero_integral(self.controller_state, slice(None) if env_ids is None else env_ids)
 
     # -- stepping -----------------------------------------------------------
     def step(self, thrust_command: torch.Tensor, rate_setpoint: torch.Tensor) -> State:
