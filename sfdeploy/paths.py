@@ -25,3 +25,15 @@ def resolve(path: str | Path) -> Path:
         return p
     candidate = REPO_ROOT / p
     return candidate if candidate.exists() else p
+
+
+def display(path: str | Path) -> str:
+    """A path as people should read it: relative to the repository root when inside it."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(REPO_ROOT))
+    except ValueError:
+        try:
+            return "../" + str(p.relative_to(REPO_ROOT.parent))
+        except ValueError:
+            return str(p)

@@ -6,7 +6,7 @@ import argparse
 
 from rich.table import Table
 
-from ..paths import DEFAULT_POLICY, DEFAULT_VEHICLE, SIMPLEFLIGHT_CHECKPOINT, resolve
+from ..paths import DEFAULT_POLICY, DEFAULT_VEHICLE, SIMPLEFLIGHT_CHECKPOINT, display, resolve
 from ..policy import export_bundle, load_policy
 from ..policy.checkpoint import actor_from_checkpoint, load_checkpoint
 from ..policy.simpleflight_import import import_simpleflight
@@ -34,8 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run_import(args: argparse.Namespace) -> int:
     vehicle = vehicle_from_args(args.vehicle)
     meta, actor = import_simpleflight(resolve(args.checkpoint), vehicle)
-    meta.provenance["command"] = "sfdeploy policy import " + " ".join(
-        [args.checkpoint, "--vehicle", args.vehicle, "-o", args.out])
+    meta.provenance["command"] = (f"sfdeploy policy import {display(args.checkpoint)} --vehicle {display(args.vehicle)} "
+                                  f"-o {display(args.out)}")
     out = export_bundle(args.out, meta, actor)
     console.print(f"imported {args.checkpoint} (sha256 {meta.provenance['sha256'][:12]}…, "
                   f"{'matches' if meta.provenance['sha256_matches_release'] else 'differs from'} the release)")
