@@ -15,7 +15,11 @@ FIRMWARE_PARAMS_DIR = REPO_ROOT / "firmware_params"
 
 DEFAULT_VEHICLE = CALIBRATION_DIR / "crazyflie21_simpleflight.yaml"
 DEFAULT_POLICY = POLICIES_DIR / "simpleflight_released"
-SIMPLEFLIGHT_CHECKPOINT = REPO_ROOT.parent / "shared" / "reference" / "simpleflight" / "deploy.pt"
+_SHARED_REFERENCE = REPO_ROOT.parent / "shared" / "reference"
+REFERENCE_DIR = _SHARED_REFERENCE if _SHARED_REFERENCE.is_dir() else REPO_ROOT / "tests" / "data" / "reference"
+"""Reference data (the released checkpoint, real Crazyflie logs): ../shared/reference beside the
+repository, or the copy in tests/data/reference that ships with it."""
+SIMPLEFLIGHT_CHECKPOINT = REFERENCE_DIR / "simpleflight" / "deploy.pt"
 
 
 def resolve(path: str | Path) -> Path:

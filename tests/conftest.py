@@ -5,9 +5,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from sfdeploy.paths import DEFAULT_POLICY, DEFAULT_VEHICLE, REPO_ROOT, SIMPLEFLIGHT_CHECKPOINT
-
-REFERENCE = REPO_ROOT.parent / "shared" / "reference"
+from sfdeploy.paths import DEFAULT_POLICY, DEFAULT_VEHICLE, REFERENCE_DIR, SIMPLEFLIGHT_CHECKPOINT
 
 torch.set_num_threads(1)
 
@@ -28,11 +26,10 @@ def released_policy():
 
 @pytest.fixture(scope="session")
 def simpleflight_checkpoint() -> Path:
-    if not SIMPLEFLIGHT_CHECKPOINT.is_file():
-        pytest.skip("reference SimpleFlight checkpoint not present")
     return SIMPLEFLIGHT_CHECKPOINT
 
 
 @pytest.fixture(scope="session")
 def reference_dir() -> Path:
-    return REFERENCE
+    """../shared/reference, or the copy shipped in tests/data/reference."""
+    return REFERENCE_DIR
