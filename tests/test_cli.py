@@ -64,7 +64,7 @@ def test_malformed_vehicle_and_bad_checkpoints(tmp_path):
     assert_one_line_error(*run_cli("fly", "--policy", str(cut))[::2], "truncated")
     evil = tmp_path / "evil.pt"
     evil.write_bytes((Path(__file__).parent / "data" / "evil_checkpoint.pt").read_bytes())
-    assert_one_line_error(*run_cli("policy", "export", str(evil), "-o", str(tmp_path / "x"))[::2], "refused")
+    assert_one_line_error(*run_cli("policy", "export", str(evil), "-o", str(tmp_path / "x"))[::2], "refused, it would load posix.system")
 
 
 def test_main_returns_2_in_process(capsys):

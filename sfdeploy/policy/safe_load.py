@@ -42,8 +42,9 @@ def safe_torch_load(path: str | Path, extra_globals: list | None = None) -> obje
         with torch.serialization.safe_globals(extra_globals or []):
             return torch.load(p, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
-        names = re.findall(r"GLOBAL ([\w.]+)|global: ([\w.]+)|`([\w.]+)`", str(e))
-        name = next((n for group in names for n in group if n and "." in n), "a global outside the allow-list")
+        found = re.search(r"GLOBAL ([\w.]+)|[Uu]nsupported global: ([\w.]+)", str(e))
+        name = next((g for g in found.groups() if g), None) if found else None
+        name = name or "a global outside the allow-list"
         raise UnsafeCheckpointError(f"checkpoint {p}: refused, it would load {name} (possible code execution)") from None
     except (RuntimeError, EOFError, KeyError, zipfile.BadZipFile, ValueError) as e:
         raise InputError(f"checkpoint {p}: truncated or corrupt ({str(e).splitlines()[0][:80]})") from None
