@@ -65,3 +65,8 @@ def rad_s_to_rpm(omega):
 def millivolts_to_volts(mv):
     """A battery reading in mV (``pm.vbatMV``) to volts."""
     return mv / 1000.0
+
+
+def milliseconds_to_seconds(ms):
+    """A time in ms (firmware log timestamps, some CSV files) to seconds."""
+    return ms / 1000.0

@@ -1,0 +1,187 @@
+"""Thrust-stand and motor-test CSV files (reference/SYSID.md), read into SI units.
+
+Layouts recognised by their header (names are stripped of spaces, case-insensitive):
+- Bitcraze system-id deck: ``time[s], thrust[N], pwm, vbat[V], rpm1..rpm4, v[V], i[A], p[W],
+  thrust_cmd[PWM], torque_x, torque_y, torque_z`` (torque optional, N m);
+- older IMRCLab/Bitcraze: ``weight[g],pwm,vbat[V],rpm1,...,rpm4,v[V],i[A],p[W]`` and
+  ``pwm,vbat[V],rpm1,...,rpm4, weight`` (weight = total thrust in grams);
+- anything else through an explicit mapping ``thrust=weight[g]:g,pwm=pwm,vbat=vbat[V],rpm1=rpm1``
+  (``target=column[:unit]``; targets and units in :data:`TARGET_UNITS`).
+
+``pwm``/``thrust_cmd`` become the motor command fraction c = pwm / 65536, rotor speeds rad/s,
+thrust N (total of all motors on the stand), torque N m.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..units import grams_to_newtons, milliseconds_to_seconds, millivolts_to_volts, pwm_to_fraction, rpm_to_rad_s
+
+_IDENTITY = None
+TARGET_UNITS: dict[str, dict[str, object]] = {
+    "time": {"s": _IDENTITY, "ms": milliseconds_to_seconds},
+    "thrust": {"N": _IDENTITY, "g": grams_to_newtons},
+    "pwm": {"counts": pwm_to_fraction, "fraction": _IDENTITY},
+    "thrust_cmd": {"counts": pwm_to_fraction, "fraction": _IDENTITY},
+    "vbat": {"V": _IDENTITY, "mV": millivolts_to_volts},
+    **{f"rpm{i}": {"rpm": rpm_to_rad_s, "rad/s": _IDENTITY} for i in range(1, 5)},
+    **{f"torque_{a}": {"Nm": _IDENTITY} for a in "xyz"},
+}
+"""Mapping targets -> accepted units (first = default) -> conversion to SI (None: already SI)."""
+
+# auto-detected header names (lower case, no spaces) -> (target, unit)
+_KNOWN_HEADERS = {
+    "time[s]": ("time", "s"), "time": ("time", "s"),
+    "thrust[n]": ("thrust", "N"), "thrust": ("thrust", "N"), "weight[g]": ("thrust", "g"), "weight": ("thrust", "g"),
+    "pwm": ("pwm", "counts"), "thrust_cmd[pwm]": ("thrust_cmd", "counts"), "thrust_cmd": ("thrust_cmd", "counts"),
+    "vbat[v]": ("vbat", "V"), "vbat": ("vbat", "V"),
+    **{f"rpm{i}": (f"rpm{i}", "rpm") for i in range(1, 5)},
+    **{f"torque_{a}": (f"torque_{a}", "Nm") for a in "xyz"},
+    **{f"torque_{a}[nm]": (f"torque_{a}", "Nm") for a in "xyz"},
+}
+
+
+@dataclass
+class ThrustStandData:
+    """Samples from a stand, SI units; absent quantities are None.
+
+    thrust (N,) total N; command (N,) motor command fraction (from ``pwm``); thrust_cmd (N,) the
+    commanded fraction where logged separately; vbat (N,) V; rotor_speed (N, k) rad/s of the k rotors
+    with an rpm column (``rotors`` their numbers 1..4); time (N,) s; torque (N, 3) N m.
+    """
+
+    path: Path
+    layout: str
+    columns_used: dict[str, str]
+    thrust: np.ndarray | None = None
+    command: np.ndarray | None = None
+    thrust_cmd: np.ndarray | None = None
+    vbat: np.ndarray | None = None
+    rotor_speed: np.ndarray | None = None
+    rotors: tuple[int, ...] = ()
+    time: np.ndarray | None = None
+    torque: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        for x in (self.thrust, self.command, self.time):
+            if x is not None:
+                return len(x)
+        return 0
+
+    def subset(self, mask: np.ndarray) -> "ThrustStandData":
+        """A copy with only the samples where ``mask`` is True."""
+        def take(x):
+            return None if x is None else x[mask]
+
+        return ThrustStandData(self.path, self.layout, self.columns_used, take(self.thrust), take(self.command),
+                               take(self.thrust_cmd), take(self.vbat), take(self.rotor_speed), self.rotors,
+                               take(self.time), take(self.torque), dict(self.meta))
+
+
+def parse_column_mapping(spec: str) -> dict[str, tuple[str, str]]:
+    """``thrust=weight[g]:g,pwm=pwm`` -> {target: (column, unit)}; unit defaults to the target's first."""
+    out: dict[str, tuple[str, str]] = {}
+    for item in filter(None, (s.strip() for s in spec.split(","))):
+        if "=" not in item:
+            raise InputError(f"--columns {item!r}: expected target=column[:unit]")
+        target, rest = (s.strip() for s in item.split("=", 1))
+        if target not in TARGET_UNITS:
+            raise InputError(f"--columns: unknown target {target!r} (known: {', '.join(TARGET_UNITS)})")
+        col, _, unit = rest.rpartition(":") if ":" in rest else (rest, "", "")
+        units = TARGET_UNITS[target]
+        unit = unit.strip() or next(iter(units))
+        if unit not in units:
+            raise InputError(f"--columns {target}: unknown unit {unit!r} (known: {', '.join(units)})")
+        if not col.strip():
+            raise InputError(f"--columns {target}: no column name")
+        out[target] = (col.strip(), unit)
+    if not out:
+        raise InputError("--columns: empty mapping")
+    return out
+
+
+def _layout_name(targets: set[str], first: str) -> str:
+    if {"time", "thrust_cmd"} <= targets:
+        return "bitcraze system-id deck"
+    if first == "weight[g]":
+        return "weight[g],pwm,vbat[V],rpm1..4,..."
+    if first == "pwm":
+        return "pwm,vbat[V],rpm1..4, weight"
+    return "recognised columns"
+
+
+def read_thrust_stand(path: str | Path, columns: str | dict | None = None,
+                      required: tuple[str, ...] = ("thrust", "pwm")) -> ThrustStandData:
+    """Read a stand CSV. ``columns``: an explicit mapping (string as on the command line, or
+    parsed) instead of the auto-detected layout. ``required``: targets that must be present
+    (an ``rpm`` entry means at least one rpm column). Raises InputError naming the problem."""
+    p = Path(path)
+    where = f"thrust-stand file {p}"
+    if not p.is_file():
+        raise InputError(f"{where}: not found")
+    text = p.read_text(errors="replace")
+    if not text.strip():
+        raise InputError(f"{where}: empty file")
+    reader = csv.reader(io.StringIO(text))
+    header = [h.strip() for h in next(reader)]
+    rows = [r for r in reader if any(c.strip() for c in r)]
+    index = {h: j for j, h in enumerate(header)}
+    if columns:
+        mapping = parse_column_mapping(columns) if isinstance(columns, str) else dict(columns)
+        for target, (col, _) in mapping.items():
+            if col not in index:
+                raise InputError(f"{where}: missing column {col!r} (mapped to {target}; header: {', '.join(header)})")
+        layout = "explicit --columns mapping"
+    else:
+        mapping = {}
+        for h in header:
+            known = _KNOWN_HEADERS.get(h.lower().replace(" ", ""))
+            if known and known[0] not in mapping:
+                mapping[known[0]] = (h, known[1])
+        layout = _layout_name(set(mapping), header[0].lower() if header else "")
+    for target in required:
+        if target == "rpm":
+            if not any(f"rpm{i}" in mapping for i in range(1, 5)):
+                raise InputError(f"{where}: missing column 'rpm1' (rotor speed; header: {', '.join(header)})")
+        elif target not in mapping:
+            hint = {"thrust": "'thrust[N]' or 'weight[g]'", "pwm": "'pwm'", "time": "'time[s]'",
+                    "vbat": "'vbat[V]'"}.get(target, repr(target))
+            raise InputError(f"{where}: missing column {hint} for {target} (header: {', '.join(header)}; "
+                             f"map other names with --columns {target}=NAME[:unit])")
+    if not rows:
+        raise InputError(f"{where}: no data rows")
+    values: dict[str, np.ndarray] = {}
+    for target, (col, unit) in mapping.items():
+        j = index[col]
+        x = np.empty(len(rows))
+        for i, row in enumerate(rows):
+            if len(row) != len(header):
+                raise InputError(f"{where}: line {i + 2} has {len(row)} fields, expected {len(header)}")
+            cell = row[j].strip()
+            try:
+                x[i] = float(cell)
+            except ValueError:
+                shown = repr(cell) if cell else "an empty cell"
+                raise InputError(f"{where}: line {i + 2}, column {col!r}: {shown} is not a number") from None
+        if not np.all(np.isfinite(x)):
+            bad = int(np.argmax(~np.isfinite(x)))
+            raise InputError(f"{where}: line {bad + 2}, column {col!r}: {rows[bad][j].strip()!r} is not a finite number")
+        conv = TARGET_UNITS[target][unit]
+        values[target] = conv(x) if conv is not None else x
+    rotors = tuple(i for i in range(1, 5) if f"rpm{i}" in values)
+    torque = np.stack([values[f"torque_{a}"] for a in "xyz"], axis=-1) if all(
+        f"torque_{a}" in values for a in "xyz") else None
+    return ThrustStandData(
+        path=p, layout=layout, columns_used={t: f"{c} [{u}]" for t, (c, u) in mapping.items()},
+        thrust=values.get("thrust"), command=values.get("pwm"), thrust_cmd=values.get("thrust_cmd"),
+        vbat=values.get("vbat"), rotor_speed=np.stack([values[f"rpm{i}"] for i in rotors], axis=-1) if rotors else None,
+        rotors=rotors, time=values.get("time"), torque=torque,
+    )
