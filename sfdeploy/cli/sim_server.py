@@ -1,0 +1,66 @@
+"""``sfdeploy sim-server``: a simulated Crazyflie on UDP that unmodified cflib connects to."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import InputError
+from .common import add_effects_arg, add_vehicle_arg, console, effects_from_args, vehicle_from_args
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim-server", help="run a simulated Crazyflie that speaks CRTP over UDP",
+                       description="A simulated Crazyflie (firmware rate loop at 500 Hz behind cflib's UDP driver): "
+                                   "fly it with `sfdeploy fly --link udp://127.0.0.1:19850`. Fault times count "
+                                   "from take-off (the first setpoint with thrust).")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=19850, help="UDP port (default 19850; cflib scans 19850-19859)")
+    add_vehicle_arg(p, "the simulated vehicle")
+    add_effects_arg(p)
+    p.add_argument("--start", default="0,0,0", help="x,y,z of the vehicle on the ground, m (default 0,0,0)")
+    p.add_argument("--loss", type=float, default=0.0, help="probability of losing each stream packet (e.g. 0.05)")
+    p.add_argument("--outage-at", type=float, default=None, metavar="S", help="start of a total link outage, s")
+    p.add_argument("--outage-for", type=float, default=0.0, metavar="S", help="length of the outage, s")
+    p.add_argument("--delay-ms", type=float, default=0.0, help="added one-way delay, ms")
+    p.add_argument("--die-at", type=float, default=None, metavar="S", help="the vehicle dies (goes silent) at S s")
+    p.add_argument("--vbat", type=float, default=None, metavar="V", help="report this battery voltage (broken sensor)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="exit after S s (default: run until Ctrl-C)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the loss process and simulator noise")
+    p.add_argument("--quiet", action="store_true", help="no status lines")
+    p.set_defaults(func=run)
+
+
+def _start(text: str) -> tuple[float, float, float]:
+    try:
+        v = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3:
+        raise InputError(f"--start {text!r}: expected x,y,z in m")
+    return v
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from ..crazyflie.sim_peer import FaultConfig, SimCrazyflie
+
+    torch.set_num_threads(1)
+    vehicle = vehicle_from_args(args.vehicle)
+    faults = FaultConfig(loss=args.loss, outage_at=args.outage_at, outage_for=args.outage_for, delay_ms=args.delay_ms,
+                         die_at=args.die_at, vbat=args.vbat)
+    peer = SimCrazyflie(vehicle, host=args.host, port=args.port, faults=faults, seed=args.seed,
+                        effects=effects_from_args(args.effects, vehicle), start=_start(args.start))
+    console.print(f"sim-server: simulated Crazyflie ({vehicle.name}) on {peer.uri}, rate loop 500 Hz, "
+                  f"faults: {faults.describe()}", soft_wrap=True)
+
+    def status(pr: SimCrazyflie) -> None:
+        console.print(f"[dim]{pr.status_line()}[/]", soft_wrap=True)
+
+    try:
+        peer.serve(args.duration, on_status=None if args.quiet else status)
+    except KeyboardInterrupt:
+        pass
+    died = " (died as asked)" if peer.event_time("died") else ""
+    console.print(f"sim-server: stopped{died}; {peer.summary_line()}", soft_wrap=True)
+    return 0

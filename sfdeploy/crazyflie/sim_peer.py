@@ -1,0 +1,567 @@
+"""A simulated Crazyflie that speaks CRTP over UDP, so that unmodified cflib connects to it.
+
+``SimCrazyflie`` answers the cflib connection sequence (link source, protocol
+version, log reset, log and param TOCs with CRCs that make cflib's TOC cache
+work, memory count, param values), serves param read/write, log blocks
+(create/append/start/stop/delete/reset, data at the requested period),
+legacy and generic setpoints, extpose, ping, supervisor arming and
+emergency stop. Behind it the simulator runs the firmware rate loop at
+500 Hz (``dt`` 2 ms, one rate-controller tick per step, so a setpoint takes
+effect within 2 ms as on the real firmware) in wall-clock time.
+
+Fault injection (:class:`FaultConfig`): random loss of stream packets (log
+data out; setpoints, extpose, pings in), burst outages (everything, both
+ways), added one-way delay, a peer that dies, an overridden battery reading.
+Times are counted from take-off (the first setpoint with thrust). Request and
+reply traffic (TOCs, params, log control) is not randomly dropped: a real
+Crazyradio link resends it, cflib's UDP driver does not, and cflib waits
+forever for a lost reply.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import random
+import socket
+import struct
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import torch
+
+from ..errors import InputError, LinkError
+from ..sim import Simulator
+from ..sim.rate_control import make_rate_controller
+from ..sim.realtime import RealtimeVehicle, Snapshot
+from ..vehicle import VehicleModel
+from . import crtp
+from .firmware import FirmwareCommander, KalmanVariance
+from .tables import LOG_VARIABLES, LogVariable, ParamEntry, Readout, firmware_params
+
+DEFAULT_PORT = 19850
+ENOENT, ENOMEM, E2BIG, EEXIST = 2, 12, 7, 17
+MAX_BLOCKS = 16
+
+
+@dataclass
+class FaultConfig:
+    """Injected faults. Times in s after take-off; ``loss`` is a probability per stream packet."""
+
+    loss: float = 0.0
+    outage_at: float | None = None
+    outage_for: float = 0.0
+    delay_ms: float = 0.0
+    die_at: float | None = None
+    vbat: float | None = None  # report this battery voltage (V) instead of the simulated one
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.loss < 1.0:
+            raise InputError(f"--loss {self.loss}: expected a probability in [0, 1)")
+        if self.outage_for < 0 or self.delay_ms < 0:
+            raise InputError("--outage-for and --delay-ms must not be negative")
+        if (self.outage_at is None) != (self.outage_for == 0.0):
+            raise InputError("--outage-at and --outage-for go together")
+
+    def describe(self) -> str:
+        parts = []
+        if self.loss:
+            parts.append(f"loss {self.loss:.0%}")
+        if self.outage_at is not None:
+            parts.append(f"outage {self.outage_for:g} s at {self.outage_at:g} s")
+        if self.delay_ms:
+            parts.append(f"delay {self.delay_ms:g} ms")
+        if self.die_at is not None:
+            parts.append(f"dies at {self.die_at:g} s")
+        if self.vbat is not None:
+            parts.append(f"battery reads {self.vbat:g} V")
+        return ", ".join(parts) or "none"
+
+
+@dataclass
+class _Block:
+    variables: list[tuple[LogVariable, str]] = field(default_factory=list)  # (variable, fetch struct format)
+    period: float = 0.0  # s
+    started: bool = False
+    next_due: float = 0.0  # simulation time, s
+
+    def size(self) -> int:
+        return sum(struct.calcsize(fmt) for _, fmt in self.variables)
+
+
+class _DelayLine:
+    """Runs callbacks after a fixed delay, in order, on its own thread."""
+
+    def __init__(self, delay: float):
+        self.delay = delay
+        self._heap: list = []
+        self._seq = itertools.count()
+        self._cv = threading.Condition()
+        self._stopped = False
+        self._thread = threading.Thread(target=self._run, name="sfdeploy-peer-delay", daemon=True)
+        self._thread.start()
+
+    def put(self, fn: Callable[[], None]) -> None:
+        with self._cv:
+            heapq.heappush(self._heap, (time.monotonic() + self.delay, next(self._seq), fn))
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._stopped and (not self._heap or self._heap[0][0] > time.monotonic()):
+                    self._cv.wait(None if not self._heap else max(0.0, self._heap[0][0] - time.monotonic()))
+                if self._stopped:
+                    return
+                _, _, fn = heapq.heappop(self._heap)
+            fn()
+
+    def stop(self) -> None:
+        with self._cv:
+            self._stopped = True
+            self._cv.notify()
+        self._thread.join(1.0)
+
+
+class SimCrazyflie:
+    """A simulated Crazyflie on ``udp://host:port`` (``port=0`` picks a free one; see :attr:`uri`).
+
+    ``vehicle`` is the vehicle that flies; ``start`` its position on the ground (m, world).
+    ``stats`` counts what happened; ``events`` lists (time.time(), name) of notable events
+    (takeoff, thrust_unlocked, stop, notify_stop, watchdog_level, watchdog_shutdown, outage, died...).
+    """
+
+    def __init__(self, vehicle: VehicleModel, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
+                 faults: FaultConfig | None = None, effects: dict | None = None, seed: int = 0,
+                 start: tuple[float, float, float] = (0.0, 0.0, 0.0), dt: float = 0.002):
+        self.vehicle = vehicle
+        self.faults = faults or FaultConfig()
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind((host, port))
+        except OSError as e:
+            self._sock.close()
+            raise LinkError(f"sim-server cannot listen on udp://{host}:{port}: {e.strerror}") from None
+        self._sock.settimeout(0.1)
+        self._t_boot = time.monotonic()
+        self.host, self.port = self._sock.getsockname()[:2]
+        self._params: list[ParamEntry] = firmware_params(vehicle)
+        self._param_by_name = {p.full_name: p for p in self._params}
+        self.param_crc = crtp.toc_crc([(p.type_byte, p.group, p.name) for p in self._params], "param")
+        self.log_crc = crtp.toc_crc([(v.type_code, v.group, v.name) for v in LOG_VARIABLES], "log")
+        self.commander = FirmwareCommander(self.param)
+        self.kalman = KalmanVariance()
+        self.sim = Simulator(vehicle, 1, dt=dt, rate_hz=1.0 / dt, effects=effects, seed=seed)
+        self._start = start
+        self._pending_reset: dict | None = {"p": start, "hover": False}
+        self._apply_reset()
+        self.rt = RealtimeVehicle(self.sim, self._command, on_step=self._on_step)
+        self.stats: Counter = Counter()
+        self.events: list[tuple[float, str]] = []
+        self.max_thrust_counts = 0
+        self.last_extpose: tuple[float, ...] = (0.0,) * 7
+        self._blocks: dict[int, _Block] = {}
+        self._blocks_lock = threading.Lock()
+        self._client: tuple[str, int] | None = None
+        self._rng = random.Random(seed)
+        self.flight_t0: float | None = None
+        self.alive = False
+        self._stop = threading.Event()
+        self._rx_thread: threading.Thread | None = None
+        self._delay: _DelayLine | None = None
+        self._die_timer: threading.Timer | None = None
+        self._watchdog_seen = "idle"
+        self._outage_seen = False
+
+    # -- lifecycle ------------------------------------------------------------
+    @property
+    def uri(self) -> str:
+        return f"udp://{self.host}:{self.port}"
+
+    def start(self) -> "SimCrazyflie":
+        self.alive = True
+        if self.faults.delay_ms > 0:
+            self._delay = _DelayLine(self.faults.delay_ms / 1000.0)
+        self.rt.start()
+        self._rx_thread = threading.Thread(target=self._rx_loop, name="sfdeploy-peer-rx", daemon=True)
+        self._rx_thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop all threads and close the socket (safe to call twice)."""
+        self.alive = False
+        self._stop.set()
+        if self._die_timer is not None:
+            self._die_timer.cancel()
+        self.rt.stop()
+        if self._rx_thread is not None and self._rx_thread is not threading.current_thread():
+            self._rx_thread.join(1.0)
+        if self._delay is not None:
+            self._delay.stop()
+        self._sock.close()
+
+    def kill(self) -> None:
+        """Die now, like a Crazyflie whose battery connector came off: no more packets, motors off."""
+        self._event("died")
+        self.stop()
+
+    def __enter__(self) -> "SimCrazyflie":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def serve(self, duration: float | None = None, on_status: Callable[["SimCrazyflie"], None] | None = None,
+              status_period: float = 2.0) -> None:
+        """Run until ``duration`` s have passed, the peer died, or Ctrl-C."""
+        self.start()
+        t_end = None if duration is None else time.monotonic() + duration
+        try:
+            while self.alive and (t_end is None or time.monotonic() < t_end):
+                self._stop.wait(status_period)
+                if on_status is not None and self.alive:
+                    on_status(self)
+        finally:
+            self.stop()
+
+    def uptime(self) -> float:
+        """The vehicle clock: s since the peer was created (log timestamps count in it)."""
+        return time.monotonic() - self._t_boot
+
+    def status_line(self) -> str:
+        """One line: vehicle time, position, motors, setpoints, thrust lock, watchdog."""
+        snap = self.rt.snapshot()
+        p = snap.state.p[0].tolist()
+        lock = "locked" if self.commander.thrust_locked else "open"
+        return (f"t {self.uptime():7.2f} s  pos ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) m  "
+                f"motors {float(snap.motor_command.max()):.2f}  setpoints {self.stats['setpoints']}  "
+                f"thrust {lock}  watchdog {self.commander.watchdog_state}")
+
+    def summary_line(self) -> str:
+        s = self.stats
+        return (f"{s['rx']} packets in, {s['tx']} out, {s['setpoints']} setpoints, {s['stops']} stops, "
+                f"{s['extpose']} extposes, {s['param_writes']} param writes, "
+                f"{s['dropped_in'] + s['dropped_out']} dropped by fault injection")
+
+    def reset_vehicle(self, p: tuple[float, float, float] = (0.0, 0.0, 0.0), hover: bool = False) -> None:
+        """Put the vehicle at ``p`` (at rest, level; rotors at hover speed if ``hover``) at the next step."""
+        self._pending_reset = {"p": p, "hover": hover}
+
+    def _apply_reset(self) -> None:
+        r, self._pending_reset = self._pending_reset, None
+        if r is not None:
+            self.sim.reset(p=torch.tensor([r["p"]], dtype=self.sim.dtype), hover=r["hover"])
+
+    def _event(self, name: str) -> None:
+        self.events.append((time.time(), name))
+
+    def event_time(self, name: str) -> float | None:
+        """time.time() of the first event ``name``, or None."""
+        return next((t for t, n in self.events if n == name), None)
+
+    # -- params -----------------------------------------------------------------
+    def param(self, name: str) -> float:
+        """The current value of a firmware parameter ``group.name``."""
+        return self._param_by_name[name].value
+
+    def _write_param(self, entry: ParamEntry, value: float) -> None:
+        if entry.read_only:
+            return
+        entry.value = value
+        self.stats["param_writes"] += 1
+        name = entry.full_name
+        if name == "kalman.resetEstimation" and value:
+            self.kalman.reset()
+            entry.value = 0
+        elif name == "stabilizer.stop" and value:
+            self.commander.emergency_stop()
+            self._event("emergency_stop")
+        elif entry.group == "pid_rate":
+            self._apply_rate_gains()
+
+    def _apply_rate_gains(self) -> None:
+        axes = ("roll", "pitch", "yaw")
+        gains = {k: tuple(float(self.param(f"pid_rate.{a}_{k}")) for a in axes) for k in ("kp", "ki", "kd")}
+        flown = self.vehicle.with_changes(rate_controller=replace(self.vehicle.rate_controller, **gains))
+        self.sim.controller = make_rate_controller(flown, self.sim.device, self.sim.dtype)
+
+    # -- faults -----------------------------------------------------------------
+    def _in_outage(self) -> bool:
+        f = self.faults
+        if f.outage_at is None or self.flight_t0 is None:
+            return False
+        dt = time.monotonic() - self.flight_t0
+        inside = f.outage_at <= dt < f.outage_at + f.outage_for
+        if inside != self._outage_seen:
+            self._outage_seen = inside
+            self._event("outage_start" if inside else "outage_end")
+        return inside
+
+    def _dropped(self, stream: bool) -> bool:
+        if self._in_outage():
+            return True
+        return stream and self.faults.loss > 0 and self._rng.random() < self.faults.loss
+
+    # -- sending ----------------------------------------------------------------
+    def _send(self, port: int, channel: int, data: bytes, stream: bool = False) -> None:
+        if self._client is None or not self.alive:
+            return
+        if self._dropped(stream):
+            self.stats["dropped_out"] += 1
+            return
+        raw, addr = crtp.Packet(port, channel, data).to_bytes(), self._client
+
+        def out() -> None:
+            try:
+                self._sock.sendto(raw, addr)
+                self.stats["tx"] += 1
+            except OSError:
+                self.stats["tx_errors"] += 1
+
+        if self._delay is not None:
+            self._delay.put(out)
+        else:
+            out()
+
+    # -- receiving --------------------------------------------------------------
+    def _rx_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                raw, addr = self._sock.recvfrom(64)
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            if not raw:
+                continue
+            if len(raw) == 1:
+                if raw[0] == 0xFF:  # cflib's scan probe: answer the prober, do not adopt it as the client
+                    self._sock.sendto(b"\xff", addr)
+                continue
+            self._client = addr
+            pkt = crtp.Packet.from_bytes(raw)
+            self.stats["rx"] += 1
+            if self._dropped(self._is_stream(pkt)):
+                self.stats["dropped_in"] += 1
+                continue
+            if self._delay is not None:
+                self._delay.put(lambda pkt=pkt: self._dispatch(pkt))
+            else:
+                self._dispatch(pkt)
+
+    @staticmethod
+    def _is_stream(pkt: crtp.Packet) -> bool:
+        return pkt.port in (crtp.COMMANDER, crtp.COMMANDER_GENERIC, crtp.LOCALIZATION) or (
+            pkt.port == crtp.LINKCTRL and pkt.channel == 0)
+
+    def _dispatch(self, pkt: crtp.Packet) -> None:
+        handler = {crtp.LINKCTRL: self._on_linkctrl, crtp.PLATFORM: self._on_platform, crtp.MEM: self._on_mem,
+                   crtp.LOGGING: self._on_log, crtp.PARAM: self._on_param, crtp.COMMANDER: self._on_legacy,
+                   crtp.COMMANDER_GENERIC: self._on_generic, crtp.LOCALIZATION: self._on_localization,
+                   crtp.SUPERVISOR: self._on_supervisor}.get(pkt.port)
+        if handler is None or not pkt.data:
+            self.stats["ignored"] += 1
+            return
+        try:
+            handler(pkt)
+        except (struct.error, IndexError, KeyError):
+            self.stats["malformed"] += 1
+
+    def _on_linkctrl(self, pkt: crtp.Packet) -> None:
+        if pkt.channel == 0:  # ping: echo
+            self._send(crtp.LINKCTRL, 0, pkt.data, stream=True)
+        elif pkt.channel == 1:  # link source: identify as a Crazyflie
+            self._send(crtp.LINKCTRL, 1, crtp.LINK_SOURCE_MAGIC.ljust(crtp.MAX_PAYLOAD, b"\0"))
+
+    def _on_platform(self, pkt: crtp.Packet) -> None:
+        if pkt.channel == 1 and pkt.data[0] == 0:
+            self._send(crtp.PLATFORM, 1, b"\x00" + struct.pack("<i", crtp.PROTOCOL_VERSION))
+
+    def _on_mem(self, pkt: crtp.Packet) -> None:
+        if pkt.channel == 0 and pkt.data[0] == 1:
+            self._send(crtp.MEM, 0, b"\x01\x00")  # no memories
+
+    def _toc(self, port: int, pkt: crtp.Packet, entries: list, crc: int, log: bool) -> None:
+        cmd = pkt.data[0]
+        if cmd == crtp.TOC_INFO_V2:
+            extra = struct.pack("<BB", MAX_BLOCKS, 128) if log else b""
+            self._send(port, 0, struct.pack("<BHI", cmd, len(entries), crc) + extra)
+        elif cmd == crtp.TOC_ITEM_V2:
+            ident = struct.unpack("<H", pkt.data[1:3])[0]
+            if ident < len(entries):
+                self.stats["log_toc_items" if log else "param_toc_items"] += 1
+                type_byte, group, name = entries[ident]
+                self._send(port, 0, bytes((cmd,)) + crtp.toc_item(ident, type_byte, group, name))
+
+    def _on_param(self, pkt: crtp.Packet) -> None:
+        if pkt.channel == 0:
+            self._toc(crtp.PARAM, pkt, [(p.type_byte, p.group, p.name) for p in self._params], self.param_crc, False)
+            return
+        if pkt.channel not in (1, 2):
+            return
+        ident = struct.unpack("<H", pkt.data[:2])[0]
+        if ident >= len(self._params):
+            return
+        entry = self._params[ident]
+        if pkt.channel == 1:  # read
+            self._send(crtp.PARAM, 1, pkt.data[:2] + b"\x00" + crtp.pack_value(entry.fmt, entry.value))
+        else:  # write: apply, then echo what the parameter now holds
+            self._write_param(entry, struct.unpack(entry.fmt, pkt.data[2:2 + struct.calcsize(entry.fmt)])[0])
+            self._send(crtp.PARAM, 2, pkt.data[:2] + crtp.pack_value(entry.fmt, entry.value))
+
+    def _on_log(self, pkt: crtp.Packet) -> None:
+        if pkt.channel == 0:
+            self._toc(crtp.LOGGING, pkt, [(v.type_code, v.group, v.name) for v in LOG_VARIABLES], self.log_crc, True)
+        elif pkt.channel == 1:
+            cmd = pkt.data[0]
+            block_id = pkt.data[1] if len(pkt.data) > 1 else 0
+            with self._blocks_lock:
+                err = self._log_control(cmd, block_id, pkt.data[2:])
+            self._send(crtp.LOGGING, 1, bytes((cmd, block_id, err)))
+
+    def _log_control(self, cmd: int, block_id: int, args: bytes) -> int:
+        """Apply a log-control command; returns the firmware's error code (0 ok)."""
+        blocks = self._blocks
+        if cmd == crtp.LOG_RESET:
+            blocks.clear()
+            return 0
+        if cmd in (crtp.LOG_CREATE_V2, crtp.LOG_APPEND_V2):
+            if cmd == crtp.LOG_CREATE_V2:
+                if block_id in blocks:
+                    return EEXIST
+                if len(blocks) >= MAX_BLOCKS:
+                    return ENOMEM
+                block = _Block()
+            elif block_id not in blocks:
+                return ENOENT
+            else:
+                block = blocks[block_id]
+            added = []
+            for i in range(0, len(args) - 2, 3):
+                type_byte, ident = args[i], struct.unpack("<H", args[i + 1:i + 3])[0]
+                fetch = type_byte & 0x0F
+                if ident >= len(LOG_VARIABLES) or fetch not in crtp.LOG_TYPES:
+                    return ENOENT
+                added.append((LOG_VARIABLES[ident], crtp.LOG_TYPES[fetch][1]))
+            candidate = _Block(block.variables + added)
+            if candidate.size() > crtp.LOG_MAX_BLOCK_BYTES:
+                return E2BIG
+            block.variables = candidate.variables
+            blocks[block_id] = block
+            return 0
+        if block_id not in blocks:
+            return ENOENT
+        if cmd == crtp.LOG_START:
+            block = blocks[block_id]
+            block.period = max(1, args[0] if args else 1) * 0.01
+            block.started = True
+            block.next_due = self.uptime()
+        elif cmd == crtp.LOG_STOP:
+            blocks[block_id].started = False
+        elif cmd == crtp.LOG_DELETE:
+            del blocks[block_id]
+        else:
+            return ENOENT
+        return 0
+
+    def _on_legacy(self, pkt: crtp.Packet) -> None:
+        roll, pitch, yaw, thrust = struct.unpack("<fffH", pkt.data[:14])
+        self.stats["setpoints"] += 1
+        was_locked = self.commander.thrust_locked
+        self.commander.legacy((roll, pitch, yaw), thrust)
+        if was_locked and not self.commander.thrust_locked:
+            self._event("thrust_unlocked")
+        if not self.commander.thrust_locked:
+            self.max_thrust_counts = max(self.max_thrust_counts, thrust)
+            if thrust >= 1000:
+                self._took_off()
+
+    def _took_off(self) -> None:
+        if self.flight_t0 is not None:
+            return
+        self.flight_t0 = time.monotonic()
+        self._event("takeoff")
+        if self.faults.die_at is not None:
+            self._die_timer = threading.Timer(self.faults.die_at, self.kill)
+            self._die_timer.daemon = True
+            self._die_timer.start()
+
+    def _on_generic(self, pkt: crtp.Packet) -> None:
+        kind = pkt.data[0]
+        if pkt.channel == 0 and kind == crtp.GENERIC_STOP:
+            self.commander.stop()
+            self.stats["stops"] += 1
+            self._event("stop")
+        elif pkt.channel == 0 and kind == crtp.GENERIC_MANUAL:
+            _, roll, pitch, yaw, thrust, rate = struct.unpack("<BfffHB", pkt.data[:16])
+            self.stats["setpoints"] += 1
+            self.commander.manual((roll, pitch, yaw), thrust, bool(rate))
+            self.max_thrust_counts = max(self.max_thrust_counts, thrust)
+            if thrust >= 1000:
+                self._took_off()
+        elif pkt.channel == 1 and kind == crtp.META_NOTIFY_SETPOINT_STOP:
+            self.stats["notify_stops"] += 1
+            self._event("notify_stop")
+        else:
+            self.stats["ignored"] += 1
+
+    def _on_localization(self, pkt: crtp.Packet) -> None:
+        if pkt.channel == 1 and pkt.data[0] == crtp.LOC_EXT_POSE:
+            self.last_extpose = struct.unpack("<fffffff", pkt.data[1:29])
+            self.stats["extpose"] += 1
+        elif pkt.channel == 1 and pkt.data[0] == crtp.LOC_EMERGENCY_STOP:
+            self.commander.emergency_stop()
+            self._event("emergency_stop")
+
+    def _on_supervisor(self, pkt: crtp.Packet) -> None:
+        cmd = pkt.data[0]
+        if pkt.channel == 1 and cmd == crtp.SUP_ARM:
+            self._send(crtp.SUPERVISOR, 1, bytes((0x80 | cmd, 1, pkt.data[1] if len(pkt.data) > 1 else 1)))
+        elif pkt.channel == 1 and cmd == crtp.SUP_EMERGENCY_STOP:
+            self.commander.emergency_stop()
+            self._event("emergency_stop")
+
+    # -- the 500 Hz side --------------------------------------------------------
+    def _command(self, sim_time: float):
+        self._apply_reset()
+        return self.commander.command(self.sim.state.q[0])
+
+    def _supervisor_bits(self, flying: bool) -> int:
+        c = self.commander
+        armed = not c.emergency_stopped
+        bits = (armed << 0) | (armed << 1) | (armed << 2) | (armed << 3) | (flying << 4) | (c.emergency_stopped << 6)
+        return int(bits)
+
+    def _readout(self, snap: Snapshot) -> Readout:
+        s = snap.state
+        motors = tuple(snap.motor_command.tolist())
+        vbat = float(s.vbat[0]) if self.faults.vbat is None else self.faults.vbat
+        return Readout(p=tuple(s.p[0].tolist()), v=tuple(s.v[0].tolist()), q=tuple(s.q[0].tolist()),
+                       w=tuple(s.w[0].tolist()), specific_force=tuple(snap.specific_force.tolist()), motors=motors,
+                       rotor_speed=tuple(s.rotor_speed[0].tolist()), vbat=vbat, kalman_var=self.kalman.value(),
+                       extpose=self.last_extpose, supervisor=self._supervisor_bits(max(motors) > 0))
+
+    def _on_step(self, snap: Snapshot) -> None:
+        wd = self.commander.watchdog_state
+        if wd != self._watchdog_seen:
+            self._watchdog_seen = wd
+            if wd in ("level", "shutdown"):
+                self._event(f"watchdog_{wd}")
+        readout = None
+        now = self.uptime()
+        with self._blocks_lock:
+            due = [(i, b) for i, b in self._blocks.items() if b.started and now >= b.next_due - 1e-4]
+            for block_id, block in due:
+                # stamped with the slot it was due in, as the firmware's log timer would
+                stamp = struct.pack("<I", int(round(block.next_due * 1000)) & 0xFFFFFF)[:3]
+                block.next_due += block.period
+                if block.next_due < now:  # fell behind by more than a period: skip the missed slots
+                    block.next_due = now + block.period
+                if readout is None:
+                    readout = self._readout(snap)
+                values = b"".join(crtp.pack_value(fmt, var.read(readout)) for var, fmt in block.variables)
+                self._send(crtp.LOGGING, 2, bytes((block_id,)) + stamp + values, stream=True)
+                self.stats["log_packets"] += 1

@@ -1,0 +1,166 @@
+"""Real cflib 0.1.34 against the simulated Crazyflie (``SimCrazyflie``) on loopback UDP."""
+
+import math
+import time
+
+import pytest
+import torch
+from radio_helpers import leftover_threads, start_peer
+
+from sfdeploy.cli.main import main
+from sfdeploy.crazyflie import params
+from sfdeploy.crazyflie.connection import CflibConnection
+from sfdeploy.crazyflie.link import CrazyflieLink
+from sfdeploy.crazyflie.tables import LOG_VARIABLES
+from sfdeploy.errors import LinkError
+from sfdeploy.types import CTBR
+
+
+@pytest.fixture(scope="module")
+def peer(vehicle):
+    p = start_peer(vehicle)
+    yield p
+    p.stop()
+
+
+def test_second_connect_uses_the_toc_cache(peer, tmp_path):
+    times, items = [], []
+    for _ in range(2):
+        before = peer.stats["log_toc_items"] + peer.stats["param_toc_items"]
+        conn = CflibConnection(peer.uri, tmp_path / "cache", timeout=5.0)
+        cf = conn.open()
+        assert cf.param.get_value("pid_rate.roll_kp") == "250.0"
+        times.append(conn.connect_time)
+        items.append(peer.stats["log_toc_items"] + peer.stats["param_toc_items"] - before)
+        assert conn.close()
+    print(f"connect times: first {times[0] * 1e3:.0f} ms (TOC download), second {times[1] * 1e3:.0f} ms (cache)")
+    assert items[0] == len(peer._params) + len(LOG_VARIABLES)  # every TOC entry was downloaded once
+    assert items[1] == 0  # the second connection read both TOCs from the cache
+    assert times[1] < 1.0 and times[1] < times[0]
+    assert sorted(p.name for p in (tmp_path / "cache").glob("*.json")) == sorted(
+        f"{crc:08X}.json" for crc in (peer.log_crc, peer.param_crc))
+    assert leftover_threads() == []
+
+
+def test_unreachable_vehicle_is_a_one_line_link_error(tmp_path):
+    conn = CflibConnection("udp://127.0.0.1:9", tmp_path, timeout=1.0)  # nothing listens there
+    with pytest.raises(LinkError, match="udp://127.0.0.1:9") as e:
+        conn.open()
+    assert "\n" not in str(e.value)
+
+
+def _push(uri, path, capsys):
+    code = main(["firmware", "push", str(path), "--uri", uri])
+    return code, capsys.readouterr()
+
+
+def test_firmware_push_refuses_bad_sets_and_writes_nothing(peer, tmp_path, capsys):
+    before = {n: peer.param(n) for n in ("flightmode.stabModeRoll", "pid_rate.roll_kp", "flightmode.stabModePitch")}
+    writes = peer.stats["param_writes"]
+    bad_name = tmp_path / "typo.yaml"
+    bad_name.write_text("params:\n  pid_rate.roll_kp: 300\n  flightmode.stabModeRol: 0\n")
+    code, out = _push(peer.uri, bad_name, capsys)
+    assert code == 2
+    assert out.err.strip() == ("error: " + str(bad_name) + ": nothing written: flightmode.stabModeRol: not a "
+                               "parameter on the vehicle (did you mean flightmode.stabModeRoll?)")
+    bad_range = tmp_path / "range.yaml"
+    bad_range.write_text("params:\n  pid_rate.roll_kp: 300\n  flightmode.stabModePitch: 4\n")
+    code, out = _push(peer.uri, bad_range, capsys)
+    assert code == 2 and "flightmode.stabModePitch: 4 is outside the plausible range 0..1" in out.err
+    read_only = tmp_path / "ro.yaml"
+    read_only.write_text("params:\n  pid_rate.roll_kp: 300\n  cpu.flash: 5\n  kalman.robustTdoa: 300\n")
+    code, out = _push(peer.uri, read_only, capsys)
+    assert code == 2 and "cpu.flash: read-only" in out.err and "kalman.robustTdoa: 300 does not fit uint8" in out.err
+    assert peer.stats["param_writes"] == writes
+    assert {n: peer.param(n) for n in before} == before
+
+
+def test_firmware_push_pull_diff(peer, capsys, tmp_path):
+    assert main(["firmware", "push", "stock_rate_gains", "--uri", peer.uri]) == 0
+    assert "already set" in capsys.readouterr().out
+    assert main(["firmware", "diff", "simpleflight_rate_mode", "--uri", peer.uri, "--json"]) in (0, 1)
+    out = tmp_path / "pulled.yaml"
+    assert main(["firmware", "pull", "stock_rate_gains", "--uri", peer.uri, "-o", str(out)]) == 0
+    pulled = params.load_param_set(str(out))
+    assert pulled.values["pid_rate.roll_kp"] == 250.0 and pulled.values["pid_rate.yaw_ki"] == pytest.approx(16.7)
+
+
+def _rate_response(peer, link, rates, vehicle, duration=0.15):
+    """Hover the peer's vehicle at 1 m, command body ``rates`` (rad/s FLU) for ``duration`` s; mean true rate."""
+    peer.reset_vehicle((0.0, 0.0, 1.0), hover=True)
+    time.sleep(0.01)
+    cmd = CTBR(thrust=torch.tensor([vehicle.weight]), rates=torch.tensor([rates]))
+    samples = []
+    t_end = time.monotonic() + duration
+    while time.monotonic() < t_end:
+        link.send(cmd)
+        time.sleep(0.01)
+        samples.append(peer.rt.snapshot().state.w[0].clone())
+    return torch.stack(samples[len(samples) // 2:]).mean(0), link.read_state().state.w[0]
+
+
+def test_ctbr_rate_round_trip_through_cflib_and_the_peer(peer, vehicle, tmp_path):
+    link = CrazyflieLink(peer.uri, vehicle, cache_dir=tmp_path)
+    link.connect()
+    try:
+        assert peer.param("flightmode.stabModeRoll") == 0 and peer.param("flightmode.stabModePitch") == 0
+        for axis in range(3):
+            for sign in (1.0, -1.0):
+                want = [0.0, 0.0, 0.0]
+                want[axis] = sign * 1.0
+                true_w, logged_w = _rate_response(peer, link, want, vehicle)
+                assert true_w[axis] == pytest.approx(want[axis], abs=0.2), (axis, sign, true_w)  # yaw overshoots a little
+                others = [i for i in range(3) if i != axis]
+                assert true_w[others].abs().max() < 0.1
+                assert logged_w[axis] == pytest.approx(want[axis], abs=0.25)  # gyro over the log, FP16
+        # pid_rate writes reach the flown controller: with zero roll gains a roll command does nothing
+        for k in ("kp", "ki", "kd"):
+            params.write_param(link.conn.cf, f"pid_rate.roll_{k}", 0.0)
+        true_w, _ = _rate_response(peer, link, [1.0, 0.0, 0.0], vehicle)
+        assert abs(true_w[0]) < 0.1
+    finally:
+        params.push(link.conn.cf, params.load_param_set("stock_rate_gains"))
+        link.stop_motors()
+        link.close()
+
+
+def test_thrust_lock_holds_until_zero_thrust(peer, vehicle, tmp_path):
+    conn = CflibConnection(peer.uri, tmp_path, timeout=5.0)
+    cf = conn.open()
+    try:
+        peer.reset_vehicle((0.0, 0.0, 0.0), hover=False)
+        cf.commander.send_stop_setpoint()  # closes the lock as after any flight
+        time.sleep(0.05)
+        for _ in range(20):
+            cf.commander.send_setpoint(0.0, 0.0, 0.0, 45000)
+            time.sleep(0.01)
+        assert float(peer.rt.snapshot().motor_command.max()) == 0.0  # locked: no thrust yet
+        for thrust in [0] + [45000] * 20:
+            cf.commander.send_setpoint(0.0, 0.0, 0.0, thrust)
+            time.sleep(0.01)
+        assert float(peer.rt.snapshot().motor_command.max()) > 0.5
+        cf.commander.send_stop_setpoint()
+        time.sleep(0.05)
+        assert float(peer.rt.snapshot().motor_command.max()) == 0.0
+    finally:
+        conn.close()
+
+
+def test_mocap_state_source_with_the_mock_backend(peer, vehicle, tmp_path):
+    pytest.importorskip("motioncapture")
+    peer.reset_vehicle((0.0, 0.0, 0.0), hover=False)
+    n0 = peer.stats["extpose"]
+    link = CrazyflieLink(peer.uri, vehicle, cache_dir=tmp_path, state_source="mocap",
+                         mocap="mock:cf(0.5,-0.25,0.02,1,0,0,0)")
+    link.connect()
+    try:
+        time.sleep(0.3)
+        s = link.read_state()
+        assert s.state.p[0].tolist() == pytest.approx([0.5, -0.25, 0.02], abs=1e-6)
+        assert peer.stats["extpose"] - n0 > 20  # forwarded to the vehicle as extpose
+        assert peer.last_extpose == pytest.approx((0.5, -0.25, 0.02, 0.0, 0.0, 0.0, 1.0), abs=1e-6)
+        assert link.health()["mocap_hz"] > 50
+    finally:
+        link.stop_motors()
+        link.close()
+    assert math.isfinite(link.conn.connect_time or math.nan)
