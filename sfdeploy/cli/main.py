@@ -14,7 +14,7 @@ import sys
 from .. import __version__
 from ..errors import SfdeployError
 
-COMMAND_MODULES = ("fly", "evaluate", "policy", "vehicle")
+COMMAND_MODULES = ("fly", "evaluate", "policy", "vehicle", "calibrate")
 
 
 def build_parser() -> argparse.ArgumentParser:

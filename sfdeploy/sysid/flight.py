@@ -266,7 +266,7 @@ def _fit_inertia(rep: FitReport, s: _Series, airborne: np.ndarray, geo: Geometry
         b, bs = float(fit.params[len(basis) + a]), float(fit.std[len(basis) + a])
         rep.add(FitValue(f"torque bias {axis}", b, bs, "N m", fit.rms, "N m", method="flight: constant torque term",
                          note="motor asymmetry / centre-of-mass offset"))
-    rep.add(FitValue("torque alignment shift", shift_s, s.dt, "s", fit.rms, "N m",
+    rep.add(FitValue("torque alignment shift", round(float(shift_s), 6), s.dt, "s", fit.rms, "N m",
                      method="flight: shift of rpm-based torque against the gyro minimising the residual"))
     rep.counts["samples (inertia fit)"] = len(idx)
     rep.data.update(tau_t=s.t[idx], tau_measured=y.reshape(-1, 3), tau_model=(A @ fit.params).reshape(-1, 3))

@@ -94,8 +94,9 @@ def render_table(report: FitReport):
     from rich.table import Table
 
     t = Table(title=report.title, title_justify="left")
-    for col, kw in (("quantity", {}), ("value", {"justify": "right"}), ("± std", {"justify": "right"}),
-                    ("unit", {}), ("fit RMS", {"justify": "right"}), ("note", {})):
+    for col, kw in (("quantity", {"no_wrap": True}), ("value", {"justify": "right", "no_wrap": True}),
+                    ("± std", {"justify": "right", "no_wrap": True}), ("unit", {"no_wrap": True}),
+                    ("fit RMS", {"justify": "right", "no_wrap": True}), ("note", {})):
         t.add_column(col, **kw)
     for v in report.values:
         rms = "-" if v.rms is None else f"{fmt_num(v.rms, 3)} {v.rms_unit}".strip()

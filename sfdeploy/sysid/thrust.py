@@ -119,22 +119,23 @@ def _rotor_fits(rep: FitReport, d: ThrustStandData, kf_fit: Fit, dirs: tuple[int
         per = linear_fit(w2, d.thrust, what="per-motor k_f")
         rel = per.relative_std()
         ok = bool(np.all(rel < PER_MOTOR_MAX_REL_STD))
-        note = "" if ok else "rotor speeds too collinear to split the total thrust between motors"
         for i, r in enumerate(d.rotors):
+            note = "" if ok or i else "one load cell: rotor speeds too collinear to split the thrust"
             rep.add(FitValue(f"k_f motor {r}", float(per.params[i]), float(per.std[i]), "N/(rad/s)^2", per.rms, "N",
                              method="thrust stand: T = sum k_f,i omega_i^2", note=note, excited=ok))
     # PWM -> rotor speed (mean over the rotors)
     omega = d.rotor_speed.mean(axis=1)
     x = d.command * d.vbat if d.vbat is not None else d.command
-    xname = "v = vbat c [V]" if d.vbat is not None else "c"
+    xname, xunit = ("v = vbat c", "V") if d.vbat is not None else ("c", "")
     wf = linear_fit(np.stack([np.ones_like(x), x, x**2], -1), omega, what="rotor speed map")
     for k in range(3):
-        rep.add(FitValue(f"omega map w{k}", float(wf.params[k]), float(wf.std[k]),
-                         "rad/s" + ("" if k == 0 else f" per {xname.split(' ')[0]}^{k}"), wf.rms, "rad/s",
+        unit = "rad/s" + ("" if k == 0 or not xunit else f"/{xunit}" if k == 1 else f"/{xunit}^{k}")
+        rep.add(FitValue(f"omega map w{k}", float(wf.params[k]), float(wf.std[k]), unit, wf.rms, "rad/s",
                          method=f"omega = w0 + w1 x + w2 x^2, x = {xname}"))
-    x_full = float(np.max(d.vbat)) if d.vbat is not None else 1.0
+    top = int(np.argmax(d.command))  # full command at the battery voltage seen under full load
+    x_full = float(d.vbat[top]) if d.vbat is not None else 1.0
     w_full = float(wf.params @ np.array([1.0, x_full, x_full**2]))
-    rep.add(FitValue("rotor speed at full command", w_full, None, "rad/s", method="omega map at c = 1",
+    rep.add(FitValue("omega at full command", w_full, None, "rad/s", method="omega map at c = 1",
                      note=f"{rad_s_to_rpm(w_full):.0f} rpm" + (f" at {x_full:.2f} V" if d.vbat is not None else "")))
     rep.data["omega_map"] = (wf.params, d.vbat is not None)
     if d.torque is not None and w2.shape[1] == N_MOTORS:
@@ -170,7 +171,8 @@ def _thrust_map_fits(rep: FitReport, d: ThrustStandData) -> None:
         note = ("selected" if kind == chosen else "") + (" (through the origin)" if origin else "")
         if tm is None:
             note = "not a valid thrust map (not increasing over the command range)"
-        rep.add(FitValue(f"{kind} held-out RMS", cv, None, "N", fit.rms, "N", method="5-fold cross-validation",
+        how = f"thrust stand: {kind} thrust map per motor, selected by 5-fold held-out RMS"
+        rep.add(FitValue(f"{kind} held-out RMS", cv, None, "N", fit.rms, "N", method=how,
                          note=note.strip(), field="thrust_map" if kind == chosen else None,
                          field_value=tm.to_dict() if (tm is not None and kind == chosen) else None))
     rep.data["thrust_maps"] = {k: r[0] for k, r in valid.items()}
