@@ -152,7 +152,7 @@ def test_real_flight_thrust_coefficient_and_inertia(reference_dir, capsys):
     assert v["k_f"]["value"] == pytest.approx(stand["k_f"]["value"], rel=0.05)
     assert v["k_f (accelerometer)"]["value"] == pytest.approx(v["k_f"]["value"], rel=0.03)
     for name in ("Ixx", "Iyy"):
-        assert 8e-6 < v[name]["value"] < 2.5e-5 and v[name]["excited"] and 0 < v[name]["std"] < 0.2 * v[name]["value"]
+        assert 1.2e-5 < v[name]["value"] < 2.0e-5 and v[name]["excited"] and 0 < v[name]["std"] < 0.1 * v[name]["value"]
     assert not v["Izz"]["excited"]  # a figure-eight barely yaws
 
 

@@ -6,10 +6,11 @@ All from rotor speeds (``rpm1..rpm4``) and the gyro, on a uniform time grid:
   the accelerometer form a_z,body = (k_f / m) sum omega_i^2 is reported beside it;
 - motor delay: the shift of the motor commands against the rotor speeds that best explains
   omega_i^2 by a polynomial in the shifted command (force from rpm against force from command);
-- inertia (diagonal or full 3x3) and a constant torque bias by least squares on
-  J w_dot + w x (J w) - b = tau, w_dot by Savitzky-Golay differentiation of the gyro, tau from the
-  rotor speeds through the geometry: (y_i f_i, -x_i f_i, -dir_i (k_m/k_f) f_i), f_i = k_f omega_i^2,
-  smoothed with the same filter and aligned in time with the gyro. J is only known relative to
+- inertia (diagonal or full 3x3) by least squares on J w_dot + w x (J w) = tau, w_dot by
+  Savitzky-Golay differentiation of the gyro, tau from the rotor speeds through the geometry:
+  (y_i f_i, -x_i f_i, -dir_i (k_m/k_f) f_i), f_i = k_f omega_i^2, smoothed with the same filter,
+  aligned in time with the gyro, both sides high-passed (``HIGH_PASS_WINDOW_S``) so that slow
+  unmodelled moments do not leak into J; the torque the rigid body leaves unexplained is reported. J is only known relative to
   k_f (and Izz to k_m/k_f): k_f comes from this log's thrust coefficient and ``mass`` unless given.
 
 Parameters the data does not determine (relative standard error above
@@ -31,8 +32,14 @@ from .report import FitReport, FitValue
 
 MAX_REL_STD = 0.10
 """A diagonal inertia entry (or k_f) with a larger relative standard error is reported as not excited."""
+MIN_EXPLAINED = 0.4
+"""A diagonal inertia entry is only trusted where the rigid body explains at least this fraction of the
+(high-passed) torque variance about that axis."""
 MAX_TILT_DEG = 20.0
 SMOOTH_WINDOW_S = 0.05
+HIGH_PASS_WINDOW_S = 1.0
+"""The inertia fit uses torques and rigid-body terms minus their 1 s linear trend: J acts on the fast part,
+while slow moments the model leaves out (bias, rotor drag and flapping moments) would bias it."""
 DEAD_RPM_FRACTION = 0.5
 """A rotor whose rpm reads zero on more than this fraction of the airborne samples has a dead sensor."""
 MAX_DELAY_S = 0.1
@@ -209,7 +216,7 @@ def _fit_delay(rep: FitReport, s: _Series, airborne: np.ndarray, motors: list[in
     per = ", ".join(f"m{i + 1} {b * 1000:.0f}" for i, b in zip(motors, best))
     rep.add(FitValue("motor delay (command -> rotor speed)", float(best.mean()), std, "s", None, "",
                      method="flight: shift of force-from-command against force-from-rpm",
-                     note=f"{per} ms (includes the motor lag)"))
+                     note=f"{per} ms; includes the lag"))
     return float(best.mean())
 
 
@@ -223,11 +230,22 @@ def _inertia_basis(full: bool) -> list[np.ndarray]:
     return basis
 
 
+def _high_pass(x: np.ndarray, dt: float) -> np.ndarray:
+    """x minus its local linear trend over HIGH_PASS_WINDOW_S (Savitzky-Golay, order 1), along axis 0."""
+    from scipy.signal import savgol_filter
+
+    n = min(int(round(HIGH_PASS_WINDOW_S / dt)) | 1, (len(x) - 1) | 1 if len(x) % 2 == 0 else len(x))
+    return x - savgol_filter(x, n, 1, axis=0, mode="interp")
+
+
 def _fit_inertia(rep: FitReport, s: _Series, airborne: np.ndarray, geo: Geometry, k_f: float, kind: str) -> None:
     w_s, w_dot = savgol_smooth_and_derivative(s.w, s.dt, SMOOTH_WINDOW_S)
     tau_raw = (k_f * s.omega**2) @ geo.torque_matrix()
     tau_s, _ = savgol_smooth_and_derivative(tau_raw, s.dt, SMOOTH_WINDOW_S)
     basis = _inertia_basis(kind == "full")
+    # regressors on the whole grid, high-passed like the torque: slow unmodelled moments drop out
+    regs = [_high_pass(w_dot @ E.T + np.cross(w_s, w_s @ E.T), s.dt) for E in basis]
+    tau_hp = _high_pass(tau_s, s.dt)
     edge = int(round(SMOOTH_WINDOW_S / s.dt))
     mask = airborne.copy()
     mask[:edge] = mask[-edge:] = False  # Savitzky-Golay edges
@@ -237,14 +255,14 @@ def _fit_inertia(rep: FitReport, s: _Series, airborne: np.ndarray, geo: Geometry
         k = int(round(shift_s / s.dt))
         # the rotor-speed torque at t - shift explains the gyro at t (shift < 0: the rpm reading lags)
         idx = np.nonzero(mask[max(k, 0): n + min(k, 0)])[0] + max(k, 0)
-        cols = [(w_dot[idx] @ E.T) + np.cross(w_s[idx], w_s[idx] @ E.T) for E in basis]
-        cols += [-np.eye(3)[a][None, :].repeat(len(idx), 0) for a in range(3)]
-        A = np.stack([c.reshape(-1) for c in cols], -1)
-        y = tau_s[idx - k].reshape(-1)
+        A = np.stack([r[idx].reshape(-1) for r in regs], -1)
+        y = tau_hp[idx - k].reshape(-1)
         fit = linear_fit(A, y, autocorrelated=True, what="inertia")
         if best is None or fit.rms < best[1].rms:
             best = (shift_s, fit, idx, k, A, y)
     shift_s, fit, idx, k, A, y = best
+    resid = (y - A @ fit.params).reshape(-1, 3)
+    explained = 1.0 - resid.var(axis=0) / y.reshape(-1, 3).var(axis=0)
     names = ["Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz"][: len(basis)]
     entries = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
     diag_mean = float(np.mean(np.abs(fit.params[:3])))
@@ -252,8 +270,8 @@ def _fit_inertia(rep: FitReport, s: _Series, airborne: np.ndarray, geo: Geometry
     for j, name in enumerate(names):
         val, std = float(fit.params[j]), float(fit.std[j])
         if j < 3:
-            ok = val > 0 and std / val < MAX_REL_STD
-            note = f"angular acceleration RMS {acc_rms[j]:.3g} rad/s^2"
+            ok = val > 0 and std / val < MAX_REL_STD and explained[j] >= MIN_EXPLAINED
+            note = f"RMS w_dot {acc_rms[j]:.3g} rad/s^2, explains {100 * explained[j]:.0f} % of tau_{'xyz'[j]}"
             if j == 2:
                 note += f"; scales with k_m/k_f = {geo.km_over_kf:.4g} m"
         else:
@@ -262,10 +280,13 @@ def _fit_inertia(rep: FitReport, s: _Series, airborne: np.ndarray, geo: Geometry
         i0, i1 = entries[j]
         rep.add(FitValue(name, val, std, "kg m^2", fit.rms, "N m", method=f"flight: J w_dot + w x Jw = tau ({kind})",
                          note=note, excited=ok, field=f"inertia[{i0}][{i1}]"))
+    J = sum(p * E for p, E in zip(fit.params, basis))
+    unexplained = tau_s[idx - k] - (w_dot[idx] @ J.T + np.cross(w_s[idx], w_s[idx] @ J.T))
+    mean, slow = unexplained.mean(axis=0), unexplained.std(axis=0)
     for a, axis in enumerate("xyz"):
-        b, bs = float(fit.params[len(basis) + a]), float(fit.std[len(basis) + a])
-        rep.add(FitValue(f"torque bias {axis}", b, bs, "N m", fit.rms, "N m", method="flight: constant torque term",
-                         note="motor asymmetry / centre-of-mass offset"))
+        rep.add(FitValue(f"mean unexplained torque {axis}", float(mean[a]), float(slow[a]), "N m", None, "",
+                         method="flight: rotor torque minus the rigid-body torque", note="" if a else
+                         "± its spread; motor asymmetry, centre-of-mass offset, aerodynamic moments"))
     rep.add(FitValue("torque alignment shift", round(float(shift_s), 6), s.dt, "s", fit.rms, "N m",
                      method="flight: shift of rpm-based torque against the gyro minimising the residual"))
     rep.counts["samples (inertia fit)"] = len(idx)

@@ -86,7 +86,7 @@ def plot_flight(rep: FitReport, out: Path) -> Path:
     for a, axis in enumerate("xyz"):
         ax = axes[a + 1]
         ax.plot(d["tau_t"], d["tau_measured"][:, a] * 1000, "C0-", lw=0.8, label="torque from rotor speeds")
-        ax.plot(d["tau_t"], d["tau_model"][:, a] * 1000, "k-", lw=0.8, label="J w_dot + w x Jw - bias")
+        ax.plot(d["tau_t"], d["tau_model"][:, a] * 1000, "k-", lw=0.8, label="J w_dot + w x Jw (both high-passed)")
         ax.set_ylabel(f"tau_{axis} [mN m]")
         ax.grid(alpha=0.3)
     axes[1].legend(loc="upper right")

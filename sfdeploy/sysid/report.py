@@ -14,6 +14,10 @@ from pathlib import Path
 from typing import Any
 
 
+def _num(x: float | None) -> float | None:
+    return None if x is None else float(x)
+
+
 @dataclass
 class FitValue:
     """One fitted (or derived) number.
@@ -38,8 +42,9 @@ class FitValue:
 
     def to_dict(self) -> dict:
         return {
-            "name": self.name, "value": self.value, "std": self.std, "unit": self.unit, "rms": self.rms,
-            "rms_unit": self.rms_unit, "method": self.method, "note": self.note, "excited": self.excited,
+            "name": self.name, "value": _num(self.value), "std": _num(self.std), "unit": self.unit,
+            "rms": _num(self.rms), "rms_unit": self.rms_unit, "method": self.method, "note": self.note,
+            "excited": bool(self.excited),
             "field": self.field,
         }
 
