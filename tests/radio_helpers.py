@@ -1,10 +1,18 @@
-"""Helpers for the Crazyflie radio tests: fly the real loop over cflib against an in-process simulated peer."""
+"""Helpers for the Crazyflie radio tests: fly the real loop over cflib against a simulated peer.
+
+Flights use :class:`PeerProcess`: the peer in a forked process, as ``sfdeploy sim-server``
+runs, so that its 500 Hz simulator does not share the flight loop's interpreter lock.
+"""
 
 from __future__ import annotations
 
+import multiprocessing
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
+
+import torch
 
 from sfdeploy.crazyflie.link import CrazyflieLink
 from sfdeploy.crazyflie.sim_peer import FaultConfig, SimCrazyflie
@@ -17,9 +25,73 @@ CFLIB_THREADS = ("UdpReceiveThread", "IncomingPacketHandlerThread", "ParamUpdate
                  "sfdeploy-mocap", "sfdeploy-cflib-close")
 
 
-def start_peer(vehicle, **faults) -> SimCrazyflie:
+def start_peer(vehicle, seed: int = 0, **faults) -> SimCrazyflie:
     """A simulated Crazyflie on a free loopback port, started."""
-    return SimCrazyflie(vehicle, port=0, faults=FaultConfig(**faults)).start()
+    return SimCrazyflie(vehicle, port=0, seed=seed, faults=FaultConfig(**faults)).start()
+
+
+@dataclass
+class PeerReport:
+    """What a peer process saw: events (time.time(), name), counters, largest thrust, motors now."""
+
+    events: list
+    stats: dict
+    max_thrust_counts: int
+    max_thrust_battery_fault: int
+    motors_max: float
+
+    def event_time(self, name: str) -> float | None:
+        return next((t for t, n in self.events if n == name), None)
+
+
+def _report(peer: SimCrazyflie) -> PeerReport:
+    return PeerReport(list(peer.events), dict(peer.stats), peer.max_thrust_counts, peer.max_thrust_battery_fault,
+                      float(peer.rt.snapshot().motor_command.max()))
+
+
+def _serve(conn, vehicle, seed: int, faults: dict) -> None:
+    torch.set_num_threads(1)
+    peer = SimCrazyflie(vehicle, port=0, seed=seed, faults=FaultConfig(**faults)).start()
+    conn.send(peer.uri)
+    while True:
+        msg = conn.recv()
+        if msg == "stop":
+            peer.stop()
+        conn.send(_report(peer))
+        if msg == "stop":
+            return
+
+
+class PeerProcess:
+    """A simulated Crazyflie in a forked process; :meth:`report` asks it what it saw."""
+
+    def __init__(self, vehicle, seed: int = 0, **faults):
+        ctx = multiprocessing.get_context("fork")
+        self._conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_serve, args=(child, vehicle, seed, faults), daemon=True)
+        self.proc.start()
+        if not self._conn.poll(30):
+            self.proc.kill()
+            raise RuntimeError("the peer process did not start")
+        self.uri = self._conn.recv()
+        self._last: PeerReport | None = None
+
+    def report(self) -> PeerReport:
+        self._conn.send("report")
+        return self._conn.recv()
+
+    def stop(self) -> PeerReport | None:
+        """Stop the peer; the last report (the first call's, on later calls)."""
+        if self.proc.exitcode is not None or not self.proc.is_alive():
+            return self._last
+        try:
+            self._conn.send("stop")
+            self._last = self._conn.recv() if self._conn.poll(5) else None
+            return self._last
+        finally:
+            self.proc.join(5)
+            if self.proc.is_alive():
+                self.proc.kill()
 
 
 class Inject:

@@ -49,6 +49,11 @@ def test_unreachable_vehicle_is_a_one_line_link_error(tmp_path):
     assert "\n" not in str(e.value)
 
 
+@pytest.fixture(autouse=True)
+def _cache_in_tmp(tmp_path, monkeypatch):
+    monkeypatch.setenv("SFDEPLOY_CACHE", str(tmp_path / "cache"))
+
+
 def _push(uri, path, capsys):
     code = main(["firmware", "push", str(path), "--uri", uri])
     return code, capsys.readouterr()

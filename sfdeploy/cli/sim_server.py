@@ -24,6 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--delay-ms", type=float, default=0.0, help="added one-way delay, ms")
     p.add_argument("--die-at", type=float, default=None, metavar="S", help="the vehicle dies (goes silent) at S s")
     p.add_argument("--vbat", type=float, default=None, metavar="V", help="report this battery voltage (broken sensor)")
+    p.add_argument("--vbat-at", type=float, default=None, metavar="S", help="with --vbat: from S s on (default: from boot)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="exit after S s (default: run until Ctrl-C)")
     p.add_argument("--seed", type=int, default=0, help="seed of the loss process and simulator noise")
     p.add_argument("--quiet", action="store_true", help="no status lines")
@@ -48,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     vehicle = vehicle_from_args(args.vehicle)
     faults = FaultConfig(loss=args.loss, outage_at=args.outage_at, outage_for=args.outage_for, delay_ms=args.delay_ms,
-                         die_at=args.die_at, vbat=args.vbat)
+                         die_at=args.die_at, vbat=args.vbat, vbat_at=args.vbat_at)
     peer = SimCrazyflie(vehicle, host=args.host, port=args.port, faults=faults, seed=args.seed,
                         effects=effects_from_args(args.effects, vehicle), start=_start(args.start))
     console.print(f"sim-server: simulated Crazyflie ({vehicle.name}) on {peer.uri}, rate loop 500 Hz, "

@@ -28,8 +28,11 @@ from ..errors import LinkError
 
 logging.getLogger("cflib").addHandler(logging.NullHandler())  # cflib's warnings must not reach the terminal
 
-DEFAULT_CACHE_DIR = Path(os.environ.get("SFDEPLOY_CACHE", "~/.cache/sfdeploy")).expanduser() / "cflib_toc"
-"""Where cflib's TOC cache lives (one JSON file per TOC CRC)."""
+
+def default_cache_dir() -> Path:
+    """Where cflib's TOC cache lives (one JSON file per TOC CRC): $SFDEPLOY_CACHE/cflib_toc, else ~/.cache/sfdeploy/."""
+    return Path(os.environ.get("SFDEPLOY_CACHE", "~/.cache/sfdeploy")).expanduser() / "cflib_toc"
+
 
 _drivers_lock = threading.Lock()
 
@@ -55,7 +58,7 @@ class CflibConnection:
         if not (uri.startswith("radio://") or uri.startswith("udp://") or uri.startswith("usb://")):
             raise LinkError(f"{uri!r}: not a Crazyflie URI (radio://0/80/2M/E7E7E7E7E7 or udp://127.0.0.1:19850)")
         self.uri = uri
-        self.cache_dir = Path(cache_dir) if cache_dir is not None else DEFAULT_CACHE_DIR
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self.timeout = timeout
         self.cf = None
         self.connect_time: float | None = None  # s from open_link to fully connected
@@ -75,7 +78,9 @@ class CflibConnection:
         failure: list[str] = []
 
         def on_failed(_uri: str, msg: str) -> None:
-            failure.append(_first_line(msg))
+            refused = "Connection refused" in str(msg)
+            failure.append("nothing answers there (connection refused: is the vehicle or `sfdeploy sim-server` "
+                           "running?)" if refused else _first_line(msg))
             ready.set()
 
         def on_lost(_uri: str, msg: str) -> None:

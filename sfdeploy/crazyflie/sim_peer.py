@@ -56,7 +56,8 @@ class FaultConfig:
     outage_for: float = 0.0
     delay_ms: float = 0.0
     die_at: float | None = None
-    vbat: float | None = None  # report this battery voltage (V) instead of the simulated one
+    vbat: float | None = None  # report this battery voltage (V) instead of the simulated one...
+    vbat_at: float | None = None  # ...from this time on (None: from boot)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.loss < 1.0:
@@ -77,7 +78,8 @@ class FaultConfig:
         if self.die_at is not None:
             parts.append(f"dies at {self.die_at:g} s")
         if self.vbat is not None:
-            parts.append(f"battery reads {self.vbat:g} V")
+            at = "" if self.vbat_at is None else f" from {self.vbat_at:g} s"
+            parts.append(f"battery reads {self.vbat:g} V{at}")
         return ", ".join(parts) or "none"
 
 
@@ -162,6 +164,8 @@ class SimCrazyflie:
         self.stats: Counter = Counter()
         self.events: list[tuple[float, str]] = []
         self.max_thrust_counts = 0
+        self.max_thrust_battery_fault = 0  # largest thrust received > 30 ms after a faulty reading was first logged
+        self._battery_fault_t: float | None = None
         self.last_extpose: tuple[float, ...] = (0.0,) * 7
         self._blocks: dict[int, _Block] = {}
         self._blocks_lock = threading.Lock()
@@ -299,6 +303,12 @@ class SimCrazyflie:
             self._outage_seen = inside
             self._event("outage_start" if inside else "outage_end")
         return inside
+
+    def _battery_fault(self) -> bool:
+        f = self.faults
+        if f.vbat is None:
+            return False
+        return f.vbat_at is None or (self.flight_t0 is not None and time.monotonic() - self.flight_t0 >= f.vbat_at)
 
     def _dropped(self, stream: bool) -> bool:
         if self._in_outage():
@@ -476,6 +486,8 @@ class SimCrazyflie:
             self._event("thrust_unlocked")
         if not self.commander.thrust_locked:
             self.max_thrust_counts = max(self.max_thrust_counts, thrust)
+            if self._battery_fault_t is not None and time.monotonic() - self._battery_fault_t > 0.03:
+                self.max_thrust_battery_fault = max(self.max_thrust_battery_fault, thrust)
             if thrust >= 1000:
                 self._took_off()
 
@@ -538,7 +550,11 @@ class SimCrazyflie:
     def _readout(self, snap: Snapshot) -> Readout:
         s = snap.state
         motors = tuple(snap.motor_command.tolist())
-        vbat = float(s.vbat[0]) if self.faults.vbat is None else self.faults.vbat
+        vbat = float(s.vbat[0])
+        if self._battery_fault():
+            vbat = self.faults.vbat
+            if self._battery_fault_t is None:
+                self._battery_fault_t = time.monotonic()
         return Readout(p=tuple(s.p[0].tolist()), v=tuple(s.v[0].tolist()), q=tuple(s.q[0].tolist()),
                        w=tuple(s.w[0].tolist()), specific_force=tuple(snap.specific_force.tolist()), motors=motors,
                        rotor_speed=tuple(s.rotor_speed[0].tolist()), vbat=vbat, kalman_var=self.kalman.value(),

@@ -1,0 +1,197 @@
+"""Flights with the released policy over real cflib against the simulated Crazyflie, faults and safety stops."""
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from radio_helpers import Inject, PeerProcess, fly_over_peer, leftover_threads
+
+from sfdeploy.control import PolicyController
+from sfdeploy.flight.safety import SafetyConfig
+from sfdeploy.logs.flight_log import read_flight_log
+from sfdeploy.types import CTBR
+
+PERIOD = 0.01
+
+
+@pytest.fixture
+def policy(released_policy):
+    return PolicyController(released_policy)
+
+
+@pytest.fixture
+def make_peer(vehicle):
+    """Start simulated peers (forked processes); all are stopped after the test."""
+    started = []
+
+    def start(**faults) -> PeerProcess:
+        started.append(PeerProcess(vehicle, **faults))
+        return started[-1]
+
+    yield start
+    for p in started:
+        p.stop()
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _sfdeploy(*args: str, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sfdeploy.cli.main", *args], capture_output=True, text=True,
+                          timeout=120, **kw)
+
+
+def _assert_safe_stop(summary, link, peer, ticks, reason: str, stop_reaches_peer: bool = True):
+    time.sleep(0.05)
+    seen = peer.report()
+    res = summary.result
+    assert not res.completed and reason in res.reason, res.reason
+    log = read_flight_log(summary.log_path)
+    assert len(log) == res.steps > 0  # every period up to the stop is in the log
+    assert log.meta["complete"] and log.meta["summary"]["reason"] == res.reason
+    # the stop setpoint left within one control period of the period that saw the failure
+    assert link.stop_sent_at - ticks.times[-1] < 2 * PERIOD
+    if stop_reaches_peer:
+        assert seen.event_time("stop") - ticks.times[-1] < 2 * PERIOD + 0.005
+        assert seen.event_time("notify_stop") is not None
+    assert seen.motors_max < 1e-3  # motors off (what is left is the rate PID's D term on a falling vehicle)
+    assert link.closed_cleanly and leftover_threads() == []
+    return seen
+
+
+def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
+    """The acceptance flight: `sfdeploy sim-server` + `sfdeploy fly --link udp://...`, one lap, normal speed."""
+    port = _free_port()
+    env = {**os.environ, "SFDEPLOY_CACHE": str(tmp_path / "cache")}
+    server = subprocess.Popen([sys.executable, "-m", "sfdeploy.cli.main", "sim-server", "--port", str(port), "--quiet"],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        assert "sim-server: simulated Crazyflie" in server.stdout.readline()
+        udp = _sfdeploy("fly", "--traj", "figure8", "--laps", "1", "--link", f"udp://127.0.0.1:{port}", "--json",
+                        "--no-plot", "-o", str(tmp_path), "--name", "udp", env=env)
+    finally:
+        server.send_signal(signal.SIGINT)
+        out, _ = server.communicate(timeout=10)
+    sim = _sfdeploy("fly", "--traj", "figure8", "--takeoff", "--laps", "1", "--json", "--no-plot", "-o", str(tmp_path),
+                    "--name", "sim")
+    assert udp.returncode == 0, udp.stderr
+    r_udp, r_sim = json.loads(udp.stdout), json.loads(sim.stdout)
+    print(f"MED figure8 normal, 1 lap: udp sim-server {r_udp['med_m']:.4f} m, in-process sim {r_sim['med_m']:.4f} m; "
+          f"loop {r_udp['loop']}")
+    assert r_udp["completed"] and not r_udp["crashed"]
+    assert r_udp["med_m"] <= 1.5 * r_sim["med_m"]
+    assert "stopped" in out and "stops" in out
+    log = read_flight_log(r_udp["log"])
+    assert log.meta["link"]["params_changed"] == {"flightmode.stabModeRoll": 0.0, "flightmode.stabModePitch": 0.0}
+    assert bool((log["t_host"] > 0).all()) and bool((log["t_vehicle"].diff() >= 0).all() if hasattr(
+        log["t_vehicle"], "diff") else True)
+
+
+def test_flight_completes_with_5_percent_packet_loss(vehicle, policy, tmp_path, make_peer):
+    peer = make_peer(loss=0.05, seed=3)
+    try:
+        summary, link, _ = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache")
+    finally:
+        seen = peer.stop()
+    assert summary.result.completed, summary.result.reason
+    dropped = seen.stats["dropped_in"] + seen.stats["dropped_out"]
+    print(f"5 % loss: MED {summary.metrics.med:.4f} m, {dropped} packets dropped, "
+          f"link saw {100 * link._block_stats['pv'].missed / link._block_stats['pv'].received:.1f} % state loss")
+    assert not summary.metrics.failed and summary.metrics.med < 0.05
+    assert 0.03 < link._block_stats["pv"].missed / link._block_stats["pv"].received < 0.08
+
+
+def test_one_second_outage_ends_in_a_safe_stop(vehicle, policy, tmp_path, make_peer):
+    peer = make_peer(outage_at=3.0, outage_for=1.0)
+    try:
+        summary, link, ticks = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache")
+        seen = _assert_safe_stop(summary, link, peer, ticks, "stale state", stop_reaches_peer=False)
+        # the stop went out at once, was lost in the outage, and was repeated until the vehicle heard it
+        outage_end = seen.event_time("outage_end")
+        assert outage_end is not None and 0.0 <= seen.event_time("stop") - outage_end < 0.1
+        assert seen.event_time("watchdog_level") is not None  # the firmware levelled out meanwhile
+    finally:
+        peer.stop()
+
+
+def test_killed_peer_ends_in_a_safe_stop_without_hanging(vehicle, policy, tmp_path, make_peer):
+    peer = make_peer(die_at=3.0)
+    t0 = time.monotonic()
+    try:
+        summary, link, ticks = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache")
+    finally:
+        seen = peer.stop()
+    res = summary.result
+    assert not res.completed and ("stale state" in res.reason or "connection lost" in res.reason), res.reason
+    assert seen.event_time("died") is not None
+    assert time.monotonic() - t0 < 12.0
+    log = read_flight_log(summary.log_path)
+    assert len(log) == res.steps and log.meta["complete"]
+    assert link.closed_cleanly and leftover_threads() == []
+
+
+def _fly_with_fault(vehicle, policy, tmp_path, make_peer, fault=None, at=150, safety=None, **peer_faults):
+    peer = make_peer(**peer_faults)
+    controller = policy if fault is None else Inject(policy, at, fault)
+    return (*fly_over_peer(peer, vehicle, controller, tmp_path, tmp_path / "cache", safety=safety), peer)
+
+
+def test_geofence_breach_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
+    safety = SafetyConfig(geofence_max=(3.0, 3.0, 0.5), battery_range=vehicle.battery_range)
+    summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, safety=safety)
+    _assert_safe_stop(summary, link, peer, ticks, "geofence breach")
+
+
+def test_attitude_limit_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
+    def roll_hard(cmd, k):
+        return CTBR(cmd.thrust, torch.tensor([[6.0, 0.0, 0.0]]))
+
+    safety = SafetyConfig(max_tilt_deg=30.0, battery_range=vehicle.battery_range)
+    summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, roll_hard, safety=safety)
+    _assert_safe_stop(summary, link, peer, ticks, "attitude limit")
+
+
+def test_nan_command_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
+    summary, link, ticks, peer = _fly_with_fault(
+        vehicle, policy, tmp_path, make_peer, lambda cmd, k: CTBR(torch.tensor([math.nan]), cmd.rates))
+    _assert_safe_stop(summary, link, peer, ticks, "non-finite command")
+
+
+def test_ctrl_c_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
+    def ctrl_c(cmd, k):
+        signal.raise_signal(signal.SIGINT)  # the operator presses Ctrl-C
+        return cmd
+
+    summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, ctrl_c)
+    _assert_safe_stop(summary, link, peer, ticks, "Ctrl-C")
+
+
+def test_exception_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
+    def boom(cmd, k):
+        raise RuntimeError("controller bug")
+
+    summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, boom)
+    _assert_safe_stop(summary, link, peer, ticks, "RuntimeError: controller bug")
+    assert isinstance(summary.result.error, RuntimeError)
+
+
+@pytest.mark.parametrize("monitor", [True, False])
+def test_zero_volt_battery_never_becomes_thrust(vehicle, policy, tmp_path, make_peer, monitor):
+    """The battery sensor reads 0 V in flight: the monitor stops; without the monitor the thrust mapping refuses."""
+    safety = SafetyConfig(battery_range=vehicle.battery_range if monitor else None)
+    summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, safety=safety, vbat=0.0,
+                                                 vbat_at=1.0)
+    seen = _assert_safe_stop(summary, link, peer, ticks, "implausible battery reading")
+    assert seen.max_thrust_counts > 20000  # it was flying
+    assert seen.max_thrust_counts < 60000  # never full thrust
+    assert seen.max_thrust_battery_fault == 0  # no thrust after the 0 V reading (3 periods for packets in flight)
