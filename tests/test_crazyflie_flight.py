@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 import torch
 from radio_helpers import Inject, PeerProcess, fly_over_peer, leftover_threads
@@ -84,8 +85,8 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
         out, _ = server.communicate(timeout=10)
     sim = _sfdeploy("fly", "--traj", "figure8", "--takeoff", "--laps", "1", "--json", "--no-plot", "-o", str(tmp_path),
                     "--name", "sim")
-    assert udp.returncode == 0, udp.stderr
     r_udp, r_sim = json.loads(udp.stdout), json.loads(sim.stdout)
+    assert udp.returncode == 0 and r_udp["completed"], (r_udp["reason"], udp.stderr)
     print(f"MED figure8 normal, 1 lap: udp sim-server {r_udp['med_m']:.4f} m, in-process sim {r_sim['med_m']:.4f} m; "
           f"loop {r_udp['loop']}")
     assert r_udp["completed"] and not r_udp["crashed"]
@@ -93,8 +94,8 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
     assert "stopped" in out and "stops" in out
     log = read_flight_log(r_udp["log"])
     assert log.meta["link"]["params_changed"] == {"flightmode.stabModeRoll": 0.0, "flightmode.stabModePitch": 0.0}
-    assert bool((log["t_host"] > 0).all()) and bool((log["t_vehicle"].diff() >= 0).all() if hasattr(
-        log["t_vehicle"], "diff") else True)
+    assert (log["t_host"] > 1e9).all() and (np.diff(log["t_host"]) >= 0).all()  # host clock on every row
+    assert (np.diff(log["t_vehicle"]) >= 0).all() and log["t_vehicle"][-1] - log["t_vehicle"][0] > 10.0
 
 
 def test_flight_completes_with_5_percent_packet_loss(vehicle, policy, tmp_path, make_peer):
@@ -112,7 +113,7 @@ def test_flight_completes_with_5_percent_packet_loss(vehicle, policy, tmp_path, 
 
 
 def test_one_second_outage_ends_in_a_safe_stop(vehicle, policy, tmp_path, make_peer):
-    peer = make_peer(outage_at=3.0, outage_for=1.0)
+    peer = make_peer(outage_at=2.0, outage_for=1.0)
     try:
         summary, link, ticks = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache")
         seen = _assert_safe_stop(summary, link, peer, ticks, "stale state", stop_reaches_peer=False)
@@ -125,7 +126,7 @@ def test_one_second_outage_ends_in_a_safe_stop(vehicle, policy, tmp_path, make_p
 
 
 def test_killed_peer_ends_in_a_safe_stop_without_hanging(vehicle, policy, tmp_path, make_peer):
-    peer = make_peer(die_at=3.0)
+    peer = make_peer(die_at=2.0)
     t0 = time.monotonic()
     try:
         summary, link, ticks = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache")

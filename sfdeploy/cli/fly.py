@@ -36,6 +36,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_effects_arg(p)
     p.add_argument("--rate-hz", type=float, default=None, help="sim: onboard rate-controller rate (100 or 500 Hz)")
     p.add_argument("--takeoff", action="store_true", help="sim: start on the ground and take off")
+    p.add_argument("--param-set", default="simpleflight_rate_mode", metavar="SET[,SET]",
+                   help="radio/udp: firmware parameter sets pushed on connect (firmware_params/; default rate mode)")
+    p.add_argument("--state-source", choices=("onboard", "mocap"), default="onboard",
+                   help="radio/udp: state from the vehicle's estimate (onboard) or from motion capture (mocap)")
+    p.add_argument("--mocap", default=None, metavar="SYSTEM:HOST:BODY",
+                   help="with --state-source mocap: e.g. vicon:192.168.1.10:cf1 (needs the mocap extra)")
     p.add_argument("--geofence", default="-3,-3,-0.2,3,3,2.5", help="xmin,ymin,zmin,xmax,ymax,zmax in m")
     p.add_argument("--max-tilt", type=float, default=70.0, help="attitude limit, deg")
     p.add_argument("-o", "--out", default="flights", help="folder for the flight log and plot (default flights/)")
@@ -66,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
     safety = SafetyConfig(geofence_min=lo, geofence_max=hi, max_tilt_deg=args.max_tilt,
                           battery_range=None if args.link == "sim" else vehicle.battery_range)
     link = open_link(args.link, vehicle=vehicle, calibration=calibration, effects=effects_from_args(args.effects, vehicle),
-                     seed=args.seed, rate_hz=args.rate_hz, on_ground=args.takeoff)
+                     seed=args.seed, rate_hz=args.rate_hz, on_ground=args.takeoff,
+                     param_sets=tuple(args.param_set.split(",")), state_source=args.state_source, mocap=args.mocap)
     options = FlyOptions(skip_laps=args.skip_laps, out_dir=Path(args.out), name=args.name, plot=not args.no_plot)
     meta = {"vehicle": vehicle.name, "vehicle_file": str(resolve(args.vehicle)), "controller": controller.name,
             "policy": None if args.controller == "baseline" else str(resolve(args.policy)),

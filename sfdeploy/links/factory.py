@@ -18,4 +18,9 @@ def open_link(uri: str, *, vehicle: VehicleModel, calibration: VehicleModel | No
         from .sim_link import SimLink
 
         return SimLink(vehicle, calibration, effects=effects, seed=seed, rate_hz=rate_hz, on_ground=on_ground)
-    raise InputError(f"--link {uri!r}: unknown link (use 'sim')")
+    if uri.startswith(("radio://", "udp://")):
+        from ..crazyflie.link import CrazyflieLink
+
+        keys = ("param_sets", "state_source", "mocap", "cache_dir")
+        return CrazyflieLink(uri, calibration or vehicle, **{k: options[k] for k in keys if k in options})
+    raise InputError(f"--link {uri!r}: unknown link (use 'sim', radio://... or udp://...)")
