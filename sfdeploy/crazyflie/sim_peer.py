@@ -178,6 +178,7 @@ class SimCrazyflie:
         self._delay: _DelayLine | None = None
         self._die_timer: threading.Timer | None = None
         self._watchdog_seen = "idle"
+        self._rt_mark = (time.monotonic(), 0)
         self._outage_seen = False
 
     # -- lifecycle ------------------------------------------------------------
@@ -242,7 +243,7 @@ class SimCrazyflie:
         lock = "locked" if self.commander.thrust_locked else "open"
         return (f"t {self.uptime():7.2f} s  pos ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) m  "
                 f"motors {float(snap.motor_command.max()):.2f}  setpoints {self.stats['setpoints']}  "
-                f"thrust {lock}  watchdog {self.commander.watchdog_state}")
+                f"thrust {lock}  watchdog {self.commander.watchdog_state}  real time x{self.realtime_factor():.2f}")
 
     def summary_line(self) -> str:
         s = self.stats
@@ -560,7 +561,15 @@ class SimCrazyflie:
                        rotor_speed=tuple(s.rotor_speed[0].tolist()), vbat=vbat, kalman_var=self.kalman.value(),
                        extpose=self.last_extpose, supervisor=self._supervisor_bits(max(motors) > 0))
 
+    def realtime_factor(self) -> float:
+        """Simulated time per wall-clock time since the last call (below 1: the host is too slow for 500 Hz)."""
+        now, steps = time.monotonic(), self.stats["sim_steps"]
+        t0, n0 = self._rt_mark
+        self._rt_mark = (now, steps)
+        return (steps - n0) * self.sim.dt / max(now - t0, 1e-9)
+
     def _on_step(self, snap: Snapshot) -> None:
+        self.stats["sim_steps"] += 1
         wd = self.commander.watchdog_state
         if wd != self._watchdog_seen:
             self._watchdog_seen = wd
