@@ -1,0 +1,77 @@
+"""Training throughput: frames/s of the rollout (simulator + observation + reward + actor sampling)
+and of the PPO update (4 epochs x 16 minibatches), at 1024, 4096 and 8192 environments.
+
+Run by hand:  python bench/train_throughput.py [--widths 256,64] [--envs 1024,4096,8192] [--threads 2]
+Prints a markdown table (and where the rollout time goes) for docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from sfdeploy.paths import DEFAULT_VEHICLE
+from sfdeploy.train.config import load_config
+from sfdeploy.train.runner import Trainer
+from sfdeploy.vehicle import load_vehicle
+
+
+def measure(n_envs: int, width: int, steps: int, repeats: int) -> dict:
+    """Best-of-``repeats`` rollout and update frames/s, and the rollout's parts in ms per step."""
+    cfg = load_config(None, [f"num_envs={n_envs}", f"rollout_steps={steps}", f"actor_hidden=[{width},{width},{width}]",
+                             f"critic_hidden=[{width},{width},{width}]", "eval_every=0", "final_eval=false"])
+    tr = Trainer(load_vehicle(DEFAULT_VEHICLE), cfg, "/tmp/sfdeploy_bench_train")
+    frames = n_envs * steps
+    best_r = best_u = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        batch, _ = tr.rollout()
+        t1 = time.perf_counter()
+        tr.ppo.update(batch)
+        t2 = time.perf_counter()
+        best_r, best_u = min(best_r, t1 - t0), min(best_u, t2 - t1)
+    env, parts = tr.env, {}
+    with torch.no_grad():
+        obs, _ = env.observations()
+        u, _ = tr.ppo.sample(obs)
+        a = torch.tanh(u)
+        thrust = torch.full((n_envs,), env.vehicle.hover_command())
+        rates = torch.zeros(n_envs, 3)
+        for name, fn in (("simulator step", lambda: env.sim.step(thrust, rates)),
+                         ("observation", env.observations), ("actor sample", lambda: tr.ppo.sample(obs)),
+                         ("env step (sim + reward + resets)", lambda: env.step(a))):
+            fn()
+            t = time.perf_counter()
+            for _ in range(10):
+                fn()
+            parts[name] = (time.perf_counter() - t) / 10 * 1e3
+    return {"rollout": frames / best_r, "update": frames / best_u, "total": frames / (best_r + best_u), "parts": parts}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--widths", default="256,64")
+    ap.add_argument("--envs", default="1024,4096,8192")
+    ap.add_argument("--steps", type=int, default=32, help="rollout steps per iteration")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, rollout {args.steps} steps, "
+          "update 4 epochs x 16 minibatches")
+    print("| networks | envs | rollout frames/s | update frames/s | iteration frames/s | sim step ms | "
+          "observation ms | actor sample ms | env step ms |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for w in (int(x) for x in args.widths.split(",")):
+        for n in (int(x) for x in args.envs.split(",")):
+            r = measure(n, w, args.steps, args.repeats)
+            p = r["parts"]
+            print(f"| {w}x3 | {n} | {r['rollout']:,.0f} | {r['update']:,.0f} | {r['total']:,.0f} | "
+                  f"{p['simulator step']:.2f} | {p['observation']:.2f} | {p['actor sample']:.2f} | "
+                  f"{p['env step (sim + reward + resets)']:.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

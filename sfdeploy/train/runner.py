@@ -1,0 +1,231 @@
+"""The training loop: rollout -> PPO update -> metrics, checkpoints, periodic figure-eight MED.
+
+Output directory (a policy bundle, flyable with ``sfdeploy fly --policy DIR``):
+``policy.ts``, ``metadata.json``, ``checkpoint.pt`` (actor, critic and in ``extra``
+the optimiser, value normaliser, RNG states, iteration, frames, wall time and
+config; all plain tensors/values, loadable with weights_only=True),
+``env_state.pt`` (the environments mid-episode, so ``resume`` continues exactly),
+``metrics.csv`` (one row per iteration) and ``training_curve.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from ..control import PolicyController
+from ..errors import InputError
+from ..evaluate import BENCHMARK, CaseResult, evaluate
+from ..policy import Actor, Critic, PolicyMetadata, export_bundle
+from ..policy.export import CKPT_NAME, LoadedPolicy
+from ..policy.safe_load import safe_torch_load
+from ..vehicle import VehicleModel
+from .config import TrainConfig, config_from_dict
+from .env import TrainEnv
+from .ppo import PPO, Batch
+
+ENV_STATE_NAME = "env_state.pt"
+METRICS_NAME = "metrics.csv"
+FIG8_CASE = BENCHMARK[1]  # figure-eight normal, the acceptance case
+METRIC_FIELDS = ("iteration", "frames", "wall_time_s", "fps", "rollout_s", "update_s", "mean_reward",
+                 "episode_length", "episode_return", "tracking_error", "done_frac", "policy_loss", "value_loss",
+                 "approx_kl", "clip_frac", "action_std", "fig8_normal_med")
+
+
+@dataclass
+class TrainState:
+    """Progress counters carried across resumes."""
+
+    iteration: int = 0
+    frames: int = 0
+    wall_time: float = 0.0  # s of training wall time so far (all sessions)
+    rows: list[dict] = field(default_factory=list)
+
+
+class Trainer:
+    """PPO on :class:`TrainEnv` for one vehicle; writes a policy bundle into ``out_dir``."""
+
+    def __init__(self, vehicle: VehicleModel, cfg: TrainConfig, out_dir: str | Path, *, device: str = "cpu",
+                 name: str | None = None, command: str = "", compile_sim: bool = False):
+        self.vehicle, self.cfg, self.out = vehicle, cfg, Path(out_dir)
+        self.device = torch.device(device)
+        self.name = name or self.out.name
+        self.command = command
+        torch.set_num_threads(cfg.threads)
+        torch.set_flush_denormal(True)  # denormal Adam moments make CPU updates several times slower
+        if cfg.deterministic:
+            torch.use_deterministic_algorithms(True)
+        torch.manual_seed(cfg.seed)
+        self.env = TrainEnv(vehicle, cfg, self.device, compile_sim=compile_sim)
+        self.actor = Actor(self.env.actor_obs_dim, tuple(cfg.actor_hidden), 4).to(self.device)
+        with torch.no_grad():
+            self.actor.log_std.fill_(cfg.ppo.init_log_std)
+        self.critic = Critic(self.env.critic_obs_dim, tuple(cfg.critic_hidden)).to(self.device)
+        gen = torch.Generator(device=self.device).manual_seed(cfg.seed + 1)
+        self.ppo = PPO(self.actor, self.critic, cfg.ppo, gen)
+        self.state = TrainState()
+
+    # -- metadata and checkpoints --------------------------------------------
+    def metadata(self) -> PolicyMetadata:
+        return PolicyMetadata(
+            name=self.name, observation=self.env.spec, action=self.env.scaling, hidden=list(self.cfg.actor_hidden),
+            control_period=self.cfg.dt, vehicle=self.vehicle,
+            provenance={"source": "sfdeploy train (SimpleFlight PPO recipe)", "command": self.command,
+                        "iterations": self.state.iteration, "frames": self.state.frames,
+                        "wall_time_s": round(self.state.wall_time, 1), "seed": self.cfg.seed,
+                        "date": datetime.date.today().isoformat(), "config": self.cfg.to_dict()})
+
+    def save(self) -> None:
+        """Write the bundle (with the learner's state in checkpoint.pt), the env state and the metrics."""
+        s = self.state
+        extra = {"iteration": s.iteration, "frames": s.frames, "wall_time": s.wall_time,
+                 "config": self.cfg.to_dict(), "ppo": self.ppo.state_dict(), "torch_rng": torch.get_rng_state()}
+        export_bundle(self.out, self.metadata(), self.actor, self.critic, extra=extra)
+        self.actor.to(self.device)  # export moves the actor to CPU for scripting
+        torch.save(self.env.state_dict(), self.out / ENV_STATE_NAME)
+        self.write_metrics()
+
+    def resume(self) -> None:
+        """Continue from ``out_dir/checkpoint.pt`` (and env_state.pt when present)."""
+        ckpt = self.out / CKPT_NAME
+        data = safe_torch_load(ckpt)
+        extra = data.get("extra") or {}
+        if "ppo" not in extra:
+            raise InputError(f"--resume: {ckpt} has no training state (not written by sfdeploy train)")
+        saved = config_from_dict(extra["config"])
+        for key in ("num_envs", "rollout_steps", "actor_hidden", "critic_hidden", "attitude", "time_input"):
+            if getattr(saved, key) != getattr(self.cfg, key):
+                raise InputError(f"--resume: config {key} is {getattr(self.cfg, key)!r} but the checkpoint was "
+                                 f"trained with {getattr(saved, key)!r}")
+        try:
+            self.actor.load_state_dict(data["actor"])
+            self.critic.load_state_dict(data["critic"])
+        except RuntimeError as e:
+            raise InputError(f"--resume: {ckpt} does not match the networks ({str(e).splitlines()[0][:80]})") from None
+        self.ppo.load_state_dict(extra["ppo"])
+        torch.set_rng_state(extra["torch_rng"])
+        env_file = self.out / ENV_STATE_NAME
+        if env_file.is_file():
+            self.env.load_state_dict(safe_torch_load(env_file))
+        self.state = TrainState(int(extra["iteration"]), int(extra["frames"]), float(extra["wall_time"]),
+                                read_metrics(self.out / METRICS_NAME, int(extra["iteration"])))
+
+    def write_metrics(self) -> None:
+        with open(self.out / METRICS_NAME, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+            w.writeheader()
+            w.writerows(self.state.rows)
+
+    # -- one iteration --------------------------------------------------------
+    @torch.no_grad()
+    def rollout(self) -> tuple[Batch, dict]:
+        """cfg.rollout_steps steps of every env; truncated episodes bootstrap from their final state."""
+        env, T = self.env, self.cfg.rollout_steps
+        B = env.B
+        obs, cobs = env.observations()
+        buf_obs = torch.empty(T, B, obs.shape[-1], device=self.device)
+        buf_cobs = torch.empty(T, B, cobs.shape[-1], device=self.device)
+        buf_u = torch.empty(T, B, 4, device=self.device)
+        buf_logp = torch.empty(T, B, device=self.device)
+        buf_r = torch.empty(T, B, device=self.device)
+        buf_done = torch.empty(T, B, dtype=torch.bool, device=self.device)
+        err = torch.zeros(B, device=self.device)
+        lengths, returns = [], []
+        for t in range(T):
+            u, logp = self.ppo.sample(obs)
+            res = env.step(torch.tanh(u))
+            reward = res.reward
+            if res.truncated.any():
+                reward = reward.clone()
+                reward[res.truncated] += self.cfg.ppo.gamma * self.ppo.bootstrap(res.final_critic_obs)
+            buf_obs[t], buf_cobs[t], buf_u[t], buf_logp[t] = obs, cobs, u, logp
+            buf_r[t], buf_done[t] = reward, res.terminated | res.truncated
+            err += res.err_xy
+            lengths.append(res.done_lengths)
+            returns.append(res.done_returns)
+            obs, cobs = env.observations()
+        lengths_t, returns_t = torch.cat(lengths), torch.cat(returns)
+        stats = {"mean_reward": float(buf_r.mean()), "tracking_error": float(err.mean() / T),
+                 "done_frac": float(buf_done.float().mean()),
+                 "episode_length": float(lengths_t.float().mean()) if len(lengths_t) else math.nan,
+                 "episode_return": float(returns_t.mean()) if len(returns_t) else math.nan}
+        return Batch(buf_obs, buf_cobs, buf_u, buf_logp, buf_r, buf_done, cobs), stats
+
+    def iterate(self) -> dict:
+        """One rollout and one PPO update; returns the metrics row."""
+        cfg, s = self.cfg, self.state
+        if s.iteration > 0 and s.iteration % cfg.pool_refresh == 0:
+            self.env.refresh_pool()
+        t0 = time.perf_counter()
+        batch, row = self.rollout()
+        t1 = time.perf_counter()
+        row.update(self.ppo.update(batch))
+        t2 = time.perf_counter()
+        s.iteration += 1
+        s.frames += cfg.frames_per_iteration
+        s.wall_time += t2 - t0
+        row.update({"iteration": s.iteration, "frames": s.frames, "rollout_s": t1 - t0, "update_s": t2 - t1,
+                    "fps": cfg.frames_per_iteration / (t2 - t0), "fig8_normal_med": math.nan})
+        if cfg.eval_every and s.iteration % cfg.eval_every == 0:
+            t3 = time.perf_counter()
+            row["fig8_normal_med"] = self.evaluate((FIG8_CASE,))[0].summary.mean
+            s.wall_time += time.perf_counter() - t3
+        row["wall_time_s"] = s.wall_time
+        row = {k: row.get(k, math.nan) for k in METRIC_FIELDS}
+        s.rows.append(row)
+        return row
+
+    def done(self) -> bool:
+        cfg, s = self.cfg, self.state
+        return s.frames >= cfg.total_frames or (cfg.time_limit_minutes > 0 and s.wall_time >= 60 * cfg.time_limit_minutes)
+
+    def train(self, on_iteration: Callable[[dict], None] | None = None) -> TrainState:
+        """Iterate until total_frames or the time limit; checkpoint every cfg.checkpoint_every iterations and at the end."""
+        while not self.done():
+            row = self.iterate()
+            if on_iteration is not None:
+                on_iteration(row)
+            if self.state.iteration % self.cfg.checkpoint_every == 0:
+                t0 = time.perf_counter()
+                self.save()
+                self.state.wall_time += time.perf_counter() - t0
+        self.save()
+        return self.state
+
+    # -- evaluation -----------------------------------------------------------
+    def controller(self) -> PolicyController:
+        """The current actor as a flight controller (same observation/action path as a loaded bundle)."""
+        return PolicyController(LoadedPolicy(self.actor.eval(), self.metadata(), self.out))
+
+    def evaluate(self, cases=BENCHMARK, progress: Callable[[str], None] | None = None) -> list[CaseResult]:
+        """Benchmark cases flown in the simulator on the training vehicle (no effects beyond its own)."""
+        try:
+            return evaluate(self.controller(), self.vehicle, tuple(cases), device=str(self.device), progress=progress)
+        finally:
+            self.actor.train()
+
+
+def saved_config(checkpoint: Path) -> TrainConfig:
+    """The config a training checkpoint was written with."""
+    extra = safe_torch_load(checkpoint).get("extra") or {}
+    if "config" not in extra:
+        raise InputError(f"--resume: {checkpoint} has no training state (not written by sfdeploy train)")
+    return config_from_dict(extra["config"])
+
+
+def read_metrics(path: Path, up_to_iteration: int) -> list[dict]:
+    """Rows of a metrics CSV up to an iteration (as floats)."""
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+    for r in rows:
+        r["iteration"], r["frames"] = int(r["iteration"]), int(r["frames"])
+    return [r for r in rows if r["iteration"] <= up_to_iteration]
