@@ -147,6 +147,13 @@ def test_thrust_lock_holds_until_zero_thrust(peer, vehicle, tmp_path):
         cf.commander.send_stop_setpoint()
         time.sleep(0.05)
         assert float(peer.rt.snapshot().motor_command.max()) == 0.0
+        for _ in range(10):  # the generic type-11 manual setpoint has no thrust lock
+            cf.commander.send_setpoint_manual(0.0, 0.0, 0.0, 60.0, True)
+            time.sleep(0.01)
+        assert float(peer.rt.snapshot().motor_command.max()) > 0.5
+        cf.commander.send_stop_setpoint()
+        time.sleep(0.05)
+        assert float(peer.rt.snapshot().motor_command.max()) == 0.0
     finally:
         conn.close()
 
@@ -169,3 +176,16 @@ def test_mocap_state_source_with_the_mock_backend(peer, vehicle, tmp_path):
         link.stop_motors()
         link.close()
     assert math.isfinite(link.conn.connect_time or math.nan)
+
+
+def test_delay_fault_adds_latency_both_ways(vehicle, tmp_path):
+    slow = start_peer(vehicle, delay_ms=25.0)
+    try:
+        conn = CflibConnection(slow.uri, tmp_path, timeout=10.0)
+        cf = conn.open()
+        time.sleep(0.6)  # cflib pings every 100 ms and keeps the 95th percentile round trip
+        rtt = cf.link_statistics.latency.latency
+        conn.close()
+    finally:
+        slow.stop()
+    assert 50.0 <= rtt < 120.0  # 2 x 25 ms plus the host's own delays
