@@ -32,7 +32,7 @@ from .report import FitReport, FitValue
 
 N_MOTORS = 4
 OUTLIER_K = 4.0
-PER_MOTOR_MAX_REL_STD = 0.10
+PER_MOTOR_MAX_REL_STD = 0.03
 """Per-motor k_f (and k_m) with a larger relative standard error are reported as not excited."""
 
 
