@@ -11,12 +11,14 @@ y = out_z; that is SimpleFlight's mixer for its rotor order and the firmware's
 legacy mixer for the firmware's motor order.
 """
 
+import math
 from typing import Protocol
 
 import torch
 
 from ..units import PWM_FULL_SCALE, deg_to_rad, rad_to_deg
 from ..vehicle import VehicleModel
+from ..vehicle.thrust_map import px4_thrust_curve, px4_thrust_curve_inverse
 
 
 def mixer_matrix(vehicle: VehicleModel, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -89,9 +91,125 @@ class CrazyflieRatePID:
         state[0][sel] = 0.0
 
 
+class Px4RateController:
+    """PX4's multicopter rate controller, control allocator and thrust curve (reference/PX4.md).
+
+    Per tick of ``dt`` s (the gyro rate, 400 Hz by default):
+    - the gyro is low-passed at 40 Hz (IMU_GYRO_CUTOFF) and its derivative at 20 Hz (IMU_DGYRO_CUTOFF),
+      first-order filters standing in for PX4's second-order ones;
+    - torque (normalised, +-output_limit) = kp e + integral - kd d(w_filtered)/dt with e = w_sp - w_filtered;
+      the integral adds ki e dt scaled by PX4's factor max(0, 1 - (e / 400 deg/s)^2), clipped to +-i_limit;
+      kp, ki, kd are the parallel gains MC_*RATE_K times MC_*RATE_P/I/D;
+    - the allocator maps (collective t, torque) to per-motor relative thrust with PX4's normalised
+      pseudo-inverse of the rotor geometry (roll/pitch columns scaled together, yaw by its largest entry)
+      and its sequential desaturation with airmode off: thrust only reduced, then roll, pitch, and yaw
+      with 15 % headroom, then thrust reduced again (each a full and a half step, as PX4);
+    - the output stage inverts the thrust curve with THR_MDL_FAC (the vehicle's ``px4_curve`` factor, else
+      PX4's default 0) to give the motor outputs.
+    ``thrust_cmd`` is, as for every rate controller here, the motor command that alone would give the
+    collective thrust; PX4's normalised thrust is t = F c^2 + (1 - F) c of it.
+    State: (integral (B, 3) normalised torque, filtered rate (B, 3) rad/s, filtered rate derivative (B, 3) rad/s^2).
+    """
+
+    GYRO_CUTOFF_HZ = 40.0
+    DGYRO_CUTOFF_HZ = 20.0
+    I_FACTOR_RATE = deg_to_rad(400.0)  # rad/s at which PX4's integrator stops integrating
+
+    def __init__(self, vehicle: VehicleModel, device: torch.device, dtype: torch.dtype):
+        cfg = vehicle.rate_controller
+        kw = {"device": device, "dtype": dtype}
+        self.kp, self.ki, self.kd = (torch.tensor(g, **kw) for g in (cfg.kp, cfg.ki, cfg.kd))
+        self.i_limit = torch.tensor(cfg.i_limit, **kw)
+        self.output_limit = cfg.output_limit
+        tm = vehicle.thrust_map
+        self.thr_mdl_fac = tm.coeffs[2] if tm.kind == "px4_curve" else 0.0
+        roll_pitch, yaw, thrust = px4_allocation_matrix(vehicle)
+        self.mix = torch.cat((roll_pitch, yaw.unsqueeze(0)), 0).to(**kw)  # (3, 4): torque -> relative thrust
+        self.thrust = thrust.to(**kw)
+        # desaturation directions as 1/direction, 0 where PX4 does not use a motor (|direction| < 0.2)
+        self._inv = [torch.where(d.abs() >= 0.2, 1.0 / d, torch.zeros_like(d)).to(**kw)
+                     for d in (thrust, roll_pitch[0], roll_pitch[1], yaw)]
+
+    def initial_state(self, batch: int, device: torch.device, dtype: torch.dtype) -> tuple[torch.Tensor, ...]:
+        z = torch.zeros(batch, 3, device=device, dtype=dtype)
+        return z, z.clone(), z.clone()
+
+    def __call__(self, state: tuple[torch.Tensor, ...], thrust_cmd: torch.Tensor, rate_sp: torch.Tensor,
+                 rate: torch.Tensor, dt: float) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        """thrust_cmd (B,) command fraction; rate_sp, rate (B, 3) rad/s FLU -> (motor outputs (B, 4) in [0, 1], state)."""
+        integral, rate_lp, accel_lp = state
+        new_rate = torch.lerp(rate_lp, rate, 1.0 - math.exp(-2.0 * math.pi * self.GYRO_CUTOFF_HZ * dt))
+        accel_lp = torch.lerp(accel_lp, (new_rate - rate_lp) / dt, 1.0 - math.exp(-2.0 * math.pi * self.DGYRO_CUTOFF_HZ * dt))
+        error = rate_sp - new_rate
+        torque = torch.addcmul(integral - self.kd * accel_lp, self.kp, error).clamp(-self.output_limit, self.output_limit)
+        i_factor = (1.0 - (error * (1.0 / self.I_FACTOR_RATE)).square()).clamp_min(0.0)
+        integral = torch.clamp(torch.addcmul(integral, i_factor * error, self.ki * dt), -self.i_limit, self.i_limit)
+        t = px4_thrust_curve(thrust_cmd, self.thr_mdl_fac).unsqueeze(-1)
+        inv_thrust, inv_roll, inv_pitch, inv_yaw = self._inv
+        rp = torque[:, :2] @ self.mix[:2]
+        s = _desaturate(t * self.thrust + rp, self.thrust, inv_thrust, decrease_only=True)
+        s = _desaturate(s, self.mix[0], inv_roll)
+        s = _desaturate(s, self.mix[1], inv_pitch)
+        s = _desaturate(s + torque[:, 2:3] * self.mix[2], self.mix[2], inv_yaw, upper=1.15)
+        s = _desaturate(s, self.thrust, inv_thrust, decrease_only=True)
+        return px4_thrust_curve_inverse(s, self.thr_mdl_fac), (integral, new_rate, accel_lp)
+
+    def reset_state(self, state: tuple[torch.Tensor, ...], sel, rate: torch.Tensor | None) -> None:
+        integral, rate_lp, accel_lp = state
+        integral[sel] = 0.0
+        rate_lp[sel] = 0.0 if rate is None else rate
+        accel_lp[sel] = 0.0
+
+    def zero_integral(self, state: tuple[torch.Tensor, ...], sel) -> None:
+        state[0][sel] = 0.0
+
+
+def px4_allocation_matrix(vehicle: VehicleModel) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """PX4's normalised mix (float64): roll/pitch (2, 4), yaw (4,) and thrust (4,) columns.
+
+    Pseudo-inverse of the effectiveness of per-motor relative thrust on (roll, pitch, yaw torque,
+    collective) from the rotor positions and k_m/k_f, normalised as ControlAllocationPseudoInverse does.
+    """
+    pos = vehicle.rotor_positions(torch.float64)
+    dirs = torch.tensor(vehicle.rotor_directions, dtype=torch.float64)
+    effectiveness = torch.stack((pos[:, 1], -pos[:, 0], -dirs * vehicle.k_m / vehicle.k_f,
+                                 torch.ones(4, dtype=torch.float64)))
+    mix = torch.linalg.pinv(effectiveness)  # (4 motors, 4 axes)
+    nonzero = (mix.abs() > 1e-3).sum(0).clamp_min(1).double()
+    rp_scale = torch.sqrt(mix[:, :2].square().sum(0) / (nonzero[:2] / 2.0)).max()
+    yaw_scale = mix[:, 2].max()
+    thrust_scale = mix[:, 3].abs().sum() / nonzero[3]
+    yaw = mix[:, 2] / yaw_scale if yaw_scale > 1e-9 else torch.zeros(4, dtype=torch.float64)
+    return (mix[:, :2] / rp_scale).T.contiguous(), yaw, mix[:, 3] / thrust_scale
+
+
+def _desaturate(s: torch.Tensor, direction: torch.Tensor, inv_direction: torch.Tensor, decrease_only: bool = False,
+                upper: float = 1.0) -> torch.Tensor:
+    """PX4's desaturateActuators: move s (B, 4) along ``direction`` (4,) by the gain that best brings it inside
+    [0, upper], then by half the gain recomputed from there; ``inv_direction`` is 1/direction, 0 for motors PX4
+    ignores; ``decrease_only`` skips the move (both steps) where the first gain is positive (PX4's increase_only
+    on its downward thrust axis)."""
+    gain = _desaturation_gain(s, inv_direction, upper)
+    if decrease_only:
+        keep = gain <= 0.0
+        gain = torch.where(keep, gain, torch.zeros_like(gain))
+    s = torch.addcmul(s, gain, direction)
+    half = 0.5 * _desaturation_gain(s, inv_direction, upper)
+    return torch.addcmul(s, torch.where(keep, half, torch.zeros_like(half)) if decrease_only else half, direction)
+
+
+def _desaturation_gain(s: torch.Tensor, inv_direction: torch.Tensor, upper: float) -> torch.Tensor:
+    """PX4's computeDesaturationGain: most negative plus most positive per-motor correction, (B, 1)."""
+    k = (s.clamp(0.0, upper) - s) * inv_direction
+    k_min, k_max = torch.aminmax(k, dim=-1, keepdim=True)
+    return k_min.clamp(max=0.0) + k_max.clamp(min=0.0)
+
+
 def make_rate_controller(vehicle: VehicleModel, device: torch.device, dtype: torch.dtype) -> RateController:
     """The rate controller named by ``vehicle.rate_controller.kind``."""
     kind = vehicle.rate_controller.kind
     if kind == "crazyflie_pid":
         return CrazyflieRatePID(vehicle, device, dtype)
+    if kind == "px4_rate":
+        return Px4RateController(vehicle, device, dtype)
     raise NotImplementedError(f"rate controller {kind!r} is not available in the simulator yet")

@@ -12,6 +12,9 @@ Kinds
 - ``quadratic_pwm``: f = a0 + a1 c + a2 c^2 (coefficients in N), independent of the battery.
 - ``cubic_vmotor``: f = b0 + b1 v + b2 v^2 + b3 v^3 with v = vbat * c the mean motor
   voltage in V (Bitcraze's system-id model).
+- ``px4_curve``: f = k vbat^e (F c^2 + (1 - F) c) with coefficients (k N/V^e, e, F): PX4's
+  thrust-curve model, F = THR_MDL_FAC, c the motor output; with e = 0 the battery does not
+  matter and k is the full-command thrust in N (a voltage law as in px4ctrl's K1 V^K2 term).
 """
 
 from dataclasses import dataclass
@@ -20,7 +23,20 @@ import torch
 
 from ..errors import InputError
 
-KINDS = ("simpleflight", "quadratic_pwm", "cubic_vmotor")
+KINDS = ("simpleflight", "quadratic_pwm", "cubic_vmotor", "px4_curve")
+
+
+def px4_thrust_curve(c: torch.Tensor, fac: float) -> torch.Tensor:
+    """PX4's thrust model: relative thrust F c^2 + (1 - F) c (0..1) of motor output c (0..1), F = THR_MDL_FAC."""
+    return fac * c * c + (1.0 - fac) * c
+
+
+def px4_thrust_curve_inverse(rel: torch.Tensor, fac: float) -> torch.Tensor:
+    """Motor output c in [0, 1] for relative thrust ``rel`` (what PX4's output stage does with THR_MDL_FAC)."""
+    rel = torch.as_tensor(rel).clamp(0.0, 1.0)
+    if fac == 0.0:
+        return rel
+    return ((((1.0 - fac) ** 2 + 4.0 * fac * rel).sqrt() - (1.0 - fac)) / (2.0 * fac)).clamp(0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -33,13 +49,16 @@ class ThrustMap:
     @property
     def depends_on_voltage(self) -> bool:
         """True if the thrust at a fixed command changes with the battery voltage."""
-        return self.kind == "cubic_vmotor"
+        return self.kind == "cubic_vmotor" or (self.kind == "px4_curve" and self.coeffs[1] != 0.0)
 
     def thrust(self, command: torch.Tensor, vbat: torch.Tensor | float) -> torch.Tensor:
         """Steady-state thrust of one motor in N for command fraction(s) in [0, 1] and battery volts."""
         c = torch.as_tensor(command).clamp(0.0, 1.0)
         if self.kind == "simpleflight":
             return self.coeffs[0] * c
+        if self.kind == "px4_curve":
+            k, e, fac = self.coeffs
+            return k * torch.as_tensor(vbat, dtype=c.dtype) ** e * px4_thrust_curve(c, fac)
         x = c if self.kind == "quadratic_pwm" else c * torch.as_tensor(vbat, dtype=c.dtype)
         out = torch.zeros_like(x)
         for k in reversed(self.coeffs):
@@ -51,6 +70,9 @@ class ThrustMap:
         f = torch.as_tensor(thrust)
         if self.kind == "simpleflight":
             return (f / self.coeffs[0]).clamp(0.0, 1.0)
+        if self.kind == "px4_curve":
+            k, e, fac = self.coeffs
+            return px4_thrust_curve_inverse(f / (k * torch.as_tensor(vbat, dtype=f.dtype) ** e), fac)
         # Newton's method on the monotone polynomial in x, started from a linear guess.
         scale = 1.0 if self.kind == "quadratic_pwm" else torch.as_tensor(vbat, dtype=f.dtype)
         f_max = self.thrust(torch.ones_like(f), vbat)
@@ -87,9 +109,12 @@ class ThrustMap:
                 raise InputError(f"{field}.coeffs: the simpleflight map is set by k_f and max_rotor_speed alone")
             d = {"coeffs": [simpleflight_full_thrust]}
         coeffs = d.get("coeffs")
-        n = {"simpleflight": 1, "quadratic_pwm": 3, "cubic_vmotor": 4}[kind]
+        n = {"simpleflight": 1, "quadratic_pwm": 3, "cubic_vmotor": 4, "px4_curve": 3}[kind]
         if not isinstance(coeffs, list) or len(coeffs) != n or not all(isinstance(c, (int, float)) for c in coeffs):
             raise InputError(f"{field}.coeffs: {kind} needs a list of {n} numbers, got {coeffs!r}")
+        if kind == "px4_curve" and not (0.0 <= coeffs[2] <= 1.0 and 0.0 <= coeffs[1] <= 3.0):
+            raise InputError(f"{field}.coeffs: px4_curve needs THR_MDL_FAC in 0..1 and a voltage exponent in 0..3, "
+                             f"got {coeffs[2]!r} and {coeffs[1]!r}")
         tm = ThrustMap(kind, tuple(float(c) for c in coeffs))
         full = float(tm.thrust(torch.tensor(1.0, dtype=torch.float64), 4.0))
         if not 1e-4 < full < 1e3:
