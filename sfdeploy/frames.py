@@ -173,3 +173,20 @@ def quat_ned_frd_to_enu_flu(q: torch.Tensor) -> torch.Tensor:
     """Inverse of :func:`quat_enu_flu_to_ned_frd` (the same closed form applies)."""
     w, x, y, z = q.unbind(-1)
     return torch.stack((w + z, x + y, x - y, w - z), dim=-1) * _SQRT_HALF
+
+
+def state_ned_frd_to_enu_flu(p_ned: torch.Tensor, q_ned_frd: torch.Tensor, v: torch.Tensor, w_frd: torch.Tensor,
+                             velocity_in_body: bool = False) -> tuple[torch.Tensor, ...]:
+    """A PX4 state (position m NED, attitude q_NED<-FRD, velocity m/s, body rates rad/s FRD) -> ENU/FLU
+    (p, q_ENU<-FLU, v world, w body). ``velocity_in_body``: v is in the body frame FRD (ODOMETRY with
+    child_frame_id BODY_FRD) rather than the world frame NED."""
+    v_ned = quat_rotate(q_ned_frd, v) if velocity_in_body else v
+    return ned_to_enu(p_ned), quat_ned_frd_to_enu_flu(q_ned_frd), ned_to_enu(v_ned), frd_to_flu(w_frd)
+
+
+def state_enu_flu_to_ned_frd(p: torch.Tensor, q: torch.Tensor, v: torch.Tensor, w: torch.Tensor,
+                             velocity_in_body: bool = False) -> tuple[torch.Tensor, ...]:
+    """Inverse of :func:`state_ned_frd_to_enu_flu`: ENU/FLU state -> (p NED, q_NED<-FRD, v NED or body FRD, w FRD)."""
+    q_ned = quat_enu_flu_to_ned_frd(q)
+    v_ned = enu_to_ned(v)
+    return enu_to_ned(p), q_ned, quat_rotate_inverse(q_ned, v_ned) if velocity_in_body else v_ned, flu_to_frd(w)

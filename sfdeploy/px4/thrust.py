@@ -1,0 +1,94 @@
+"""Collective thrust in N <-> PX4's normalised thrust: the one place this mapping lives.
+
+PX4 takes the collective thrust of SET_ATTITUDE_TARGET as a normalised t in [0, 1]. Its control
+allocator spreads t and the torque over the motors as relative thrust, and its output stage turns
+relative thrust into motor output c through the thrust curve rel = F c^2 + (1 - F) c with
+F = THR_MDL_FAC. When THR_MDL_FAC matches the motors (the vehicle's ``px4_curve`` thrust map), t is
+linear in thrust: T = t * T_max, T_max the collective thrust at full output, and the hover thrust
+(MPC_THR_HOVER) is m g / T_max. If PX4 runs another THR_MDL_FAC, the mapping below follows the
+real motor curve through PX4's inverse curve exactly.
+
+Battery: T_max sags with the battery (the ``px4_curve`` law k V^e; for the Air 76.2 N at 15.2 V but
+66.3 N at 14.0 V) while PX4 passes t straight through unless MC_BAT_SCALE_EN is set. The mapping
+therefore takes the measured battery voltage when it is known (compensating in the adapter; leave
+MC_BAT_SCALE_EN off then) and the nominal voltage otherwise. On a real vehicle t = 0 is motor idle,
+not zero thrust.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ..errors import InputError
+from ..vehicle import ThrustMap, VehicleModel
+from ..vehicle.thrust_map import px4_thrust_curve, px4_thrust_curve_inverse
+
+
+@dataclass(frozen=True)
+class Px4Thrust:
+    """The mapping for one vehicle: its per-motor thrust map (N of motor output c and battery V), motor
+    count, the THR_MDL_FAC set on PX4, the nominal battery voltage (V) and the weight (N)."""
+
+    motor_map: ThrustMap
+    n_motors: int
+    thr_mdl_fac: float
+    battery_nominal: float
+    weight: float
+
+    def _vbat(self, vbat: float | None) -> float:
+        return self.battery_nominal if vbat is None or not vbat > 0.0 else float(vbat)
+
+    def to_normalized(self, thrust: torch.Tensor, vbat: float | None = None) -> torch.Tensor:
+        """Collective thrust (N) -> PX4 normalised thrust t in [0, 1] at battery ``vbat`` V (None: nominal)."""
+        v = self._vbat(vbat)
+        c = self.motor_map.command(torch.as_tensor(thrust, dtype=torch.float64) / self.n_motors, v)
+        return px4_thrust_curve(c, self.thr_mdl_fac).clamp(0.0, 1.0)
+
+    def to_newtons(self, t: torch.Tensor, vbat: float | None = None) -> torch.Tensor:
+        """PX4 normalised thrust t -> collective thrust in N at battery ``vbat`` V (None: nominal)."""
+        c = px4_thrust_curve_inverse(torch.as_tensor(t, dtype=torch.float64), self.thr_mdl_fac)
+        return self.n_motors * self.motor_map.thrust(c, self._vbat(vbat))
+
+    def max_thrust(self, vbat: float | None = None) -> float:
+        """Collective thrust at t = 1, N."""
+        return float(self.to_newtons(torch.tensor(1.0, dtype=torch.float64), vbat))
+
+    def hover_thrust(self, vbat: float | None = None) -> float:
+        """Normalised thrust that carries the weight (PX4's MPC_THR_HOVER)."""
+        return float(self.to_normalized(torch.tensor(self.weight, dtype=torch.float64), vbat))
+
+    def px4_params(self) -> dict[str, float]:
+        """The PX4 parameters this mapping assumes (set them on the vehicle)."""
+        return {"THR_MDL_FAC": self.thr_mdl_fac, "MPC_THR_HOVER": round(self.hover_thrust(), 4), "MC_BAT_SCALE_EN": 0}
+
+    def to_dict(self) -> dict:
+        """The YAML form (``px4_thrust.yaml`` in a bundle), with derived values for people."""
+        return {
+            "motor_map": self.motor_map.to_dict(), "n_motors": self.n_motors, "thr_mdl_fac": self.thr_mdl_fac,
+            "battery_nominal": self.battery_nominal, "weight": self.weight,
+            "derived": {"max_thrust_N": round(self.max_thrust(), 4), "hover_thrust": round(self.hover_thrust(), 4),
+                        "px4_params": self.px4_params()},
+        }
+
+    @staticmethod
+    def from_dict(d: object, field: str = "px4_thrust") -> "Px4Thrust":
+        if not isinstance(d, dict):
+            raise InputError(f"{field}: expected a mapping")
+        try:
+            out = Px4Thrust(ThrustMap.from_dict(d["motor_map"], 0.0, field=f"{field}.motor_map"), int(d["n_motors"]),
+                            float(d["thr_mdl_fac"]), float(d["battery_nominal"]), float(d["weight"]))
+        except (KeyError, TypeError, ValueError) as e:
+            raise InputError(f"{field}: missing or malformed field {e}") from None
+        if not 0.0 <= out.thr_mdl_fac <= 1.0:
+            raise InputError(f"{field}.thr_mdl_fac: {out.thr_mdl_fac} is outside 0..1")
+        return out
+
+
+def px4_thrust_for(vehicle: VehicleModel, thr_mdl_fac: float | None = None) -> Px4Thrust:
+    """The mapping of ``vehicle``; THR_MDL_FAC defaults to the vehicle's ``px4_curve`` factor (else PX4's 0)."""
+    tm = vehicle.thrust_map
+    if thr_mdl_fac is None:
+        thr_mdl_fac = tm.coeffs[2] if tm.kind == "px4_curve" else 0.0
+    return Px4Thrust(tm, len(vehicle.rotor_directions), float(thr_mdl_fac), vehicle.battery_nominal, vehicle.weight)
