@@ -39,6 +39,7 @@ class PeerReport:
     max_thrust_counts: int
     max_thrust_battery_fault: int
     motors_max: float
+    realtime_factor: float  # simulated time per wall-clock time: below ~0.95 the host was too busy for 500 Hz
 
     def event_time(self, name: str) -> float | None:
         return next((t for t, n in self.events if n == name), None)
@@ -46,12 +47,12 @@ class PeerReport:
 
 def _report(peer: SimCrazyflie) -> PeerReport:
     return PeerReport(list(peer.events), dict(peer.stats), peer.max_thrust_counts, peer.max_thrust_battery_fault,
-                      float(peer.rt.snapshot().motor_command.max()))
+                      float(peer.rt.snapshot().motor_command.max()), peer.mean_realtime_factor())
 
 
-def _serve(conn, vehicle, seed: int, faults: dict) -> None:
+def _serve(conn, vehicle, seed: int, rate_hz: float, faults: dict) -> None:
     torch.set_num_threads(1)
-    peer = SimCrazyflie(vehicle, port=0, seed=seed, faults=FaultConfig(**faults)).start()
+    peer = SimCrazyflie(vehicle, port=0, seed=seed, faults=FaultConfig(**faults), dt=1.0 / rate_hz).start()
     conn.send(peer.uri)
     while True:
         msg = conn.recv()
@@ -65,10 +66,10 @@ def _serve(conn, vehicle, seed: int, faults: dict) -> None:
 class PeerProcess:
     """A simulated Crazyflie in a forked process; :meth:`report` asks it what it saw."""
 
-    def __init__(self, vehicle, seed: int = 0, **faults):
+    def __init__(self, vehicle, seed: int = 0, rate_hz: float = 500.0, **faults):
         ctx = multiprocessing.get_context("fork")
         self._conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, args=(child, vehicle, seed, faults), daemon=True)
+        self.proc = ctx.Process(target=_serve, args=(child, vehicle, seed, rate_hz, faults), daemon=True)
         self.proc.start()
         if not self._conn.poll(30):
             self.proc.kill()

@@ -1,4 +1,11 @@
-"""Flights with the released policy over real cflib against the simulated Crazyflie, faults and safety stops."""
+"""Flights with the released policy over real cflib against the simulated Crazyflie, faults and safety stops.
+
+The two acceptance flights (over `sfdeploy sim-server`, and with 5 % loss) run the peer's firmware rate
+loop at 500 Hz, which takes about 40 % of a core; on an overloaded host the peer falls behind wall-clock
+time (its real-time factor is in the failure message). The fault and safety-stop tests are about the
+link and the monitor, not the rate loop: their peers run it at 100 Hz (as SimpleFlight trained), a fifth
+of the CPU.
+"""
 
 import json
 import math
@@ -86,11 +93,11 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
     sim = _sfdeploy("fly", "--traj", "figure8", "--takeoff", "--laps", "1", "--json", "--no-plot", "-o", str(tmp_path),
                     "--name", "sim")
     r_udp, r_sim = json.loads(udp.stdout), json.loads(sim.stdout)
-    assert udp.returncode == 0 and r_udp["completed"], (r_udp["reason"], udp.stderr)
+    assert udp.returncode == 0 and r_udp["completed"], (r_udp["reason"], out)
+    assert not r_udp["crashed"], out  # the server's last line says how far it kept up with wall-clock time
     print(f"MED figure8 normal, 1 lap: udp sim-server {r_udp['med_m']:.4f} m, in-process sim {r_sim['med_m']:.4f} m; "
           f"loop {r_udp['loop']}")
-    assert r_udp["completed"] and not r_udp["crashed"]
-    assert r_udp["med_m"] <= 1.5 * r_sim["med_m"]
+    assert r_udp["med_m"] <= 1.5 * r_sim["med_m"], out
     assert "stopped" in out and "stops" in out
     log = read_flight_log(r_udp["log"])
     assert log.meta["link"]["params_changed"] == {"flightmode.stabModeRoll": 0.0, "flightmode.stabModePitch": 0.0}
@@ -104,16 +111,17 @@ def test_flight_completes_with_5_percent_packet_loss(vehicle, policy, tmp_path, 
         summary, link, _ = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache")
     finally:
         seen = peer.stop()
-    assert summary.result.completed, summary.result.reason
+    busy = f"(peer real-time factor x{seen.realtime_factor:.2f})"
+    assert summary.result.completed, (summary.result.reason, busy)
     dropped = seen.stats["dropped_in"] + seen.stats["dropped_out"]
     print(f"5 % loss: MED {summary.metrics.med:.4f} m, {dropped} packets dropped, "
           f"link saw {100 * link._block_stats['pv'].missed / link._block_stats['pv'].received:.1f} % state loss")
-    assert not summary.metrics.failed and summary.metrics.med < 0.05
+    assert not summary.metrics.failed and summary.metrics.med < 0.05, (summary.metrics, busy)
     assert 0.03 < link._block_stats["pv"].missed / link._block_stats["pv"].received < 0.08
 
 
 def test_one_second_outage_ends_in_a_safe_stop(vehicle, policy, tmp_path, make_peer):
-    peer = make_peer(outage_at=2.0, outage_for=1.0)
+    peer = make_peer(rate_hz=100.0, outage_at=2.0, outage_for=1.0)
     try:
         summary, link, ticks = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache")
         seen = _assert_safe_stop(summary, link, peer, ticks, "stale state", stop_reaches_peer=False)
@@ -126,7 +134,7 @@ def test_one_second_outage_ends_in_a_safe_stop(vehicle, policy, tmp_path, make_p
 
 
 def test_killed_peer_ends_in_a_safe_stop_without_hanging(vehicle, policy, tmp_path, make_peer):
-    peer = make_peer(die_at=2.0)
+    peer = make_peer(rate_hz=100.0, die_at=2.0)
     t0 = time.monotonic()
     try:
         summary, link, ticks = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache")
@@ -142,7 +150,7 @@ def test_killed_peer_ends_in_a_safe_stop_without_hanging(vehicle, policy, tmp_pa
 
 
 def _fly_with_fault(vehicle, policy, tmp_path, make_peer, fault=None, at=150, safety=None, **peer_faults):
-    peer = make_peer(**peer_faults)
+    peer = make_peer(rate_hz=100.0, **peer_faults)
     controller = policy if fault is None else Inject(policy, at, fault)
     return (*fly_over_peer(peer, vehicle, controller, tmp_path, tmp_path / "cache", safety=safety), peer)
 

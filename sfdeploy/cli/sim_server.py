@@ -17,6 +17,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=int, default=19850, help="UDP port (default 19850; cflib scans 19850-19859)")
     add_vehicle_arg(p, "the simulated vehicle")
     add_effects_arg(p)
+    p.add_argument("--rate-hz", type=float, default=500.0,
+                   help="firmware rate loop and simulator step rate (default 500 Hz as the firmware; "
+                        "100 Hz needs a fifth of the CPU on a busy host)")
     p.add_argument("--start", default="0,0,0", help="x,y,z of the vehicle on the ground, m (default 0,0,0)")
     p.add_argument("--loss", type=float, default=0.0, help="probability of losing each stream packet (e.g. 0.05)")
     p.add_argument("--outage-at", type=float, default=None, metavar="S", help="start of a total link outage, s")
@@ -41,6 +44,12 @@ def _start(text: str) -> tuple[float, float, float]:
     return v
 
 
+def _rate(hz: float) -> float:
+    if not 50.0 <= hz <= 1000.0:
+        raise InputError(f"--rate-hz {hz:g}: expected 50..1000 Hz")
+    return hz
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -51,8 +60,9 @@ def run(args: argparse.Namespace) -> int:
     faults = FaultConfig(loss=args.loss, outage_at=args.outage_at, outage_for=args.outage_for, delay_ms=args.delay_ms,
                          die_at=args.die_at, vbat=args.vbat, vbat_at=args.vbat_at)
     peer = SimCrazyflie(vehicle, host=args.host, port=args.port, faults=faults, seed=args.seed,
-                        effects=effects_from_args(args.effects, vehicle), start=_start(args.start))
-    console.print(f"sim-server: simulated Crazyflie ({vehicle.name}) on {peer.uri}, rate loop 500 Hz, "
+                        effects=effects_from_args(args.effects, vehicle), start=_start(args.start),
+                        dt=1.0 / _rate(args.rate_hz))
+    console.print(f"sim-server: simulated Crazyflie ({vehicle.name}) on {peer.uri}, rate loop {args.rate_hz:g} Hz, "
                   f"faults: {faults.describe()}", soft_wrap=True)
 
     def status(pr: SimCrazyflie) -> None:

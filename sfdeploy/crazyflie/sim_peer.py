@@ -179,6 +179,7 @@ class SimCrazyflie:
         self._die_timer: threading.Timer | None = None
         self._watchdog_seen = "idle"
         self._rt_mark = (time.monotonic(), 0)
+        self._t_started = 0.0
         self._outage_seen = False
 
     # -- lifecycle ------------------------------------------------------------
@@ -188,6 +189,7 @@ class SimCrazyflie:
 
     def start(self) -> "SimCrazyflie":
         self.alive = True
+        self._t_started = self.uptime()
         if self.faults.delay_ms > 0:
             self._delay = _DelayLine(self.faults.delay_ms / 1000.0)
         self.rt.start()
@@ -249,7 +251,12 @@ class SimCrazyflie:
         s = self.stats
         return (f"{s['rx']} packets in, {s['tx']} out, {s['setpoints']} setpoints, {s['stops']} stops, "
                 f"{s['extpose']} extposes, {s['param_writes']} param writes, "
-                f"{s['dropped_in'] + s['dropped_out']} dropped by fault injection")
+                f"{s['dropped_in'] + s['dropped_out']} dropped by fault injection, "
+                f"simulated time x{self.mean_realtime_factor():.2f} of wall-clock time")
+
+    def mean_realtime_factor(self) -> float:
+        """Simulated time per wall-clock time since the start (below 1: the host was too slow)."""
+        return self.stats["sim_steps"] * self.sim.dt / max(self.uptime() - self._t_started, 1e-9)
 
     def reset_vehicle(self, p: tuple[float, float, float] = (0.0, 0.0, 0.0), hover: bool = False) -> None:
         """Put the vehicle at ``p`` (at rest, level; rotors at hover speed if ``hover``) at the next step."""
