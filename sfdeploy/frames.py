@@ -7,7 +7,9 @@ Conventions
 - PX4 uses NED world and FRD body frames; the conversions are at the bottom.
 
 All functions take torch tensors with any leading batch shape and a trailing
-dimension of 3 (vectors), 4 (quaternions) or 3x3 (rotation matrices).
+dimension of 3 (vectors), 4 (quaternions) or 3x3 (rotation matrices). The
+functions the simulator runs every step also take ``dim``, the axis that holds
+the components (the simulator stores component-major (3, B) / (4, B) tensors).
 """
 
 import math
@@ -40,19 +42,15 @@ def quat_normalize(q: torch.Tensor) -> torch.Tensor:
     return q / q.norm(dim=-1, keepdim=True)
 
 
+def quat_body_axes(q: torch.Tensor) -> torch.Tensor:
+    """(..., 3, 3) whose rows are the body x, y and z axes in the world frame (= R^T, the columns of R)."""
+    eye = torch.eye(3, dtype=q.dtype, device=q.device).expand(q.shape[:-1] + (3, 3))
+    return quat_rotate(q.unsqueeze(-2), eye)
+
+
 def quat_to_rotmat(q: torch.Tensor) -> torch.Tensor:
     """Rotation matrix R_world_from_body (..., 3, 3) of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q.unbind(-1)
-    r00 = 1 - 2 * (y * y + z * z)
-    r01 = 2 * (x * y - w * z)
-    r02 = 2 * (x * z + w * y)
-    r10 = 2 * (x * y + w * z)
-    r11 = 1 - 2 * (x * x + z * z)
-    r12 = 2 * (y * z - w * x)
-    r20 = 2 * (x * z - w * y)
-    r21 = 2 * (y * z + w * x)
-    r22 = 1 - 2 * (x * x + y * y)
-    return torch.stack((r00, r01, r02, r10, r11, r12, r20, r21, r22), dim=-1).reshape(q.shape[:-1] + (3, 3))
+    return quat_body_axes(q).transpose(-1, -2)
 
 
 def rotmat_to_quat(R: torch.Tensor) -> torch.Tensor:
@@ -79,27 +77,44 @@ def rotmat_to_quat(R: torch.Tensor) -> torch.Tensor:
     return quat_normalize(q * torch.where(q[..., :1] < 0, -1.0, 1.0))
 
 
-def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate body vectors v into the world frame: R(q) v."""
-    w = q[..., :1]
-    u = q[..., 1:]
-    t = 2.0 * torch.cross(u, v, dim=-1)
-    return v + w * t + torch.cross(u, t, dim=-1)
+def _rotate(q: torch.Tensor, v: torch.Tensor, sign: float, dim: int) -> torch.Tensor:
+    """v + sign w t + u x t with t = 2 u x v: R(q) v for sign +1, R(q)^T v for sign -1."""
+    w, u = q.split_with_sizes((1, 3), dim)
+    t = torch.linalg.cross(u, v, dim=dim)
+    t = t + t
+    return torch.addcmul(v, w, t, value=sign) + torch.linalg.cross(u, t, dim=dim)
 
 
-def quat_rotate_inverse(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate world vectors v into the body frame: R(q)^T v."""
-    return quat_rotate(quat_conj(q), v)
+def quat_rotate(q: torch.Tensor, v: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """Rotate body vectors v into the world frame: R(q) v (components along ``dim``)."""
+    return _rotate(q, v, 1.0, dim)
 
 
-def quat_integrate(q: torch.Tensor, omega_body: torch.Tensor, dt: float) -> torch.Tensor:
-    """Advance q by a constant body rate omega_body (rad/s, FLU) for dt seconds (exact exponential map)."""
-    angle = omega_body.norm(dim=-1, keepdim=True) * dt
-    half = 0.5 * angle
-    # sin(half)/|omega| written so that it stays finite at zero rate
-    scale = torch.where(angle > 1e-9, torch.sin(half) / angle.clamp_min(1e-12) * dt, 0.5 * dt - dt * half * half / 12.0)
-    dq = torch.cat((torch.cos(half), omega_body * scale), dim=-1)
-    return quat_normalize(quat_mul(q, dq))
+def quat_rotate_inverse(q: torch.Tensor, v: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """Rotate world vectors v into the body frame: R(q)^T v (components along ``dim``)."""
+    return _rotate(q, v, -1.0, dim)
+
+
+def quat_integrate(q: torch.Tensor, omega_body: torch.Tensor, dt: float, dim: int = -1) -> torch.Tensor:
+    """Advance q by a constant body rate omega_body (rad/s, FLU) for dt seconds (exact exponential map).
+
+    q * (cos(a), sin(a) omega / |omega|) with the half angle a = |omega| dt / 2, written with
+    sin(a)/a = sinc(a / pi) so that it stays exact at zero rate; then normalized.
+    """
+    theta = omega_body * (0.5 * dt)  # half-angle vector
+    half = _norm(theta, dim)
+    s_theta = theta * torch.sinc(half * (1.0 / math.pi))  # sin(a) * unit axis
+    c = torch.cos(half)
+    qw, qv = q.split_with_sizes((1, 3), dim)
+    w = qw * c - (qv * s_theta).sum(dim, keepdim=True)
+    v = torch.addcmul(qw * s_theta, c, qv) + torch.linalg.cross(qv, s_theta, dim=dim)
+    out = torch.cat((w, v), dim=dim)
+    return out / _norm(out, dim)
+
+
+def _norm(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """Euclidean norm over ``dim``, kept (a plain sum of squares: fast for any ``dim``, unlike vector_norm)."""
+    return x.square().sum(dim, keepdim=True).sqrt()
 
 
 def quat_from_euler(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:

@@ -71,3 +71,35 @@ def test_ground_stops_a_falling_vehicle(vehicle):
     for _ in range(100):
         sim.step(torch.zeros(1), torch.zeros(1, 3))
     assert sim.state.p[0, 2].item() == 0.0 and sim.state.v.abs().max().item() == 0.0
+
+
+def test_state_is_component_major_and_writable_in_place(vehicle):
+    sim = Simulator(vehicle, 4)
+    hover(sim)
+    assert sim.state.p.shape == (4, 3) and sim.state.p.T.is_contiguous()
+    sim.state.p[2] = torch.tensor([1.0, 2.0, 3.0])  # an in-place write reaches the simulator
+    hover(sim)
+    assert torch.allclose(sim.state.p[2], torch.tensor([1.0, 2.0, 3.0]), atol=1e-4)
+    sim.state.v = torch.zeros(4, 3) + torch.tensor([1.0, 0.0, 0.0])  # a replaced (row-major) tensor too
+    hover(sim)
+    assert torch.allclose(sim.state.p[:, 0], torch.tensor([0.01, 0.01, 1.01, 0.01]), atol=1e-4)
+
+
+def test_compiled_step_matches_eager(vehicle):
+    """compile=True runs the same period: wind state, latency queue and set_params must all reach it."""
+    effects = {"wind": {"gust_std": 1.0}, "latency": {"delay": 0.02}, "rotor_drag": {}, "battery_sag": {}}
+    eager, compiled = (Simulator(vehicle, 2, effects=effects, seed=1, compile=c) for c in (False, True))
+    g = torch.Generator().manual_seed(5)
+    for k in range(40):
+        thrust = 0.55 + 0.1 * torch.rand(2, generator=g)
+        rates = torch.randn(2, 3, generator=g)
+        if k == 20:
+            for sim in (eager, compiled):
+                sim.set_params(torch.tensor([1]), mass=torch.tensor([vehicle.mass * 1.2]))
+        for sim in (eager, compiled):
+            sim.step(thrust, rates)
+    for name in ("p", "q", "v", "w", "rotor_speed", "vbat"):
+        assert torch.allclose(getattr(eager.state, name), getattr(compiled.state, name), rtol=1e-5, atol=1e-5), name
+    assert torch.allclose(eager.specific_force, compiled.specific_force, atol=1e-4)
+    assert torch.allclose(eager.motor_command, compiled.motor_command, atol=1e-5)
+    assert eager.state.p[1, 2] < eager.state.p[0, 2] - 0.01  # the heavier env sank: set_params took effect

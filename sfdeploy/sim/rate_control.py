@@ -64,11 +64,12 @@ class CrazyflieRatePID:
         self.ki = torch.tensor(cfg.ki, **kw) * to_out
         self.kd = torch.tensor(cfg.kd, **kw) * to_out
         self.i_limit = deg_to_rad(torch.tensor(cfg.i_limit, **kw))
+        self.neg_i_limit = -self.i_limit
         self.output_limit = cfg.output_limit
-        self.mix = (mixer_matrix(vehicle, dtype) / PWM_FULL_SCALE).to(device)
+        self.mix_t = (mixer_matrix(vehicle, dtype).T / PWM_FULL_SCALE).contiguous().to(device)  # (4, 3)
 
     def initial_state(self, batch: int, device: torch.device, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
-        z = torch.zeros(batch, 3, device=device, dtype=dtype)
+        z = torch.zeros(3, batch, device=device, dtype=dtype).T  # (B, 3) views of component-major storage
         return z, z.clone()
 
     def __call__(self, state: tuple[torch.Tensor, torch.Tensor], thrust_cmd: torch.Tensor, rate_sp: torch.Tensor,
@@ -76,10 +77,11 @@ class CrazyflieRatePID:
         """thrust_cmd (B,) command fraction; rate_sp, rate (B, 3) rad/s -> (motor commands (B, 4) in [0, 1], state)."""
         integral, prev = state
         error = rate_sp - rate
-        integral = torch.maximum(torch.minimum(integral + error * dt, self.i_limit), -self.i_limit)
-        out = self.kp * error + self.ki * integral - self.kd * ((rate - prev) / dt)
-        out = out.clamp(-self.output_limit, self.output_limit)
-        motors = (thrust_cmd.unsqueeze(-1) + out @ self.mix).clamp(0.0, 1.0)
+        integral = torch.clamp(torch.add(integral, error, alpha=dt), self.neg_i_limit, self.i_limit)
+        out = torch.addcmul(self.kp * error, self.ki, integral)
+        out = torch.addcmul(out, self.kd, rate - prev, value=-1.0 / dt).clamp(-self.output_limit, self.output_limit)
+        # mixer as (4, 3) @ (3, B): fast for the simulator's component-major layout, right for any layout
+        motors = (thrust_cmd + torch.mm(self.mix_t, out.T)).clamp(0.0, 1.0).T
         return motors, (integral, rate)
 
     def reset_state(self, state: tuple[torch.Tensor, torch.Tensor], sel, rate: torch.Tensor | None) -> None:
@@ -129,6 +131,7 @@ class Px4RateController:
         # desaturation directions as 1/direction, 0 where PX4 does not use a motor (|direction| < 0.2)
         self._inv = [torch.where(d.abs() >= 0.2, 1.0 / d, torch.zeros_like(d)).to(**kw)
                      for d in (thrust, roll_pitch[0], roll_pitch[1], yaw)]
+        self._one = torch.ones((), **kw)
 
     def initial_state(self, batch: int, device: torch.device, dtype: torch.dtype) -> tuple[torch.Tensor, ...]:
         z = torch.zeros(batch, 3, device=device, dtype=dtype)
@@ -141,16 +144,17 @@ class Px4RateController:
         new_rate = torch.lerp(rate_lp, rate, 1.0 - math.exp(-2.0 * math.pi * self.GYRO_CUTOFF_HZ * dt))
         accel_lp = torch.lerp(accel_lp, (new_rate - rate_lp) / dt, 1.0 - math.exp(-2.0 * math.pi * self.DGYRO_CUTOFF_HZ * dt))
         error = rate_sp - new_rate
-        torque = torch.addcmul(integral - self.kd * accel_lp, self.kp, error).clamp(-self.output_limit, self.output_limit)
-        i_factor = (1.0 - (error * (1.0 / self.I_FACTOR_RATE)).square()).clamp_min(0.0)
-        integral = torch.clamp(torch.addcmul(integral, i_factor * error, self.ki * dt), -self.i_limit, self.i_limit)
+        torque = torch.addcmul(torch.addcmul(integral, self.kd, accel_lp, value=-1.0), self.kp, error)
+        torque = torque.clamp(-self.output_limit, self.output_limit)
+        i_factor = torch.addcmul(self._one, error, error, value=-1.0 / self.I_FACTOR_RATE**2).clamp_min(0.0)
+        integral = torch.clamp(torch.addcmul(integral, i_factor * error, self.ki, value=dt), -self.i_limit, self.i_limit)
         t = px4_thrust_curve(thrust_cmd, self.thr_mdl_fac).unsqueeze(-1)
         inv_thrust, inv_roll, inv_pitch, inv_yaw = self._inv
-        rp = torque[:, :2] @ self.mix[:2]
-        s = _desaturate(t * self.thrust + rp, self.thrust, inv_thrust, decrease_only=True)
+        s = torch.addcmul(torque[:, :2] @ self.mix[:2], t, self.thrust)
+        s = _desaturate(s, self.thrust, inv_thrust, decrease_only=True)
         s = _desaturate(s, self.mix[0], inv_roll)
         s = _desaturate(s, self.mix[1], inv_pitch)
-        s = _desaturate(s + torque[:, 2:3] * self.mix[2], self.mix[2], inv_yaw, upper=1.15)
+        s = _desaturate(torch.addcmul(s, torque[:, 2:3], self.mix[2]), self.mix[2], inv_yaw, upper=1.15)
         s = _desaturate(s, self.thrust, inv_thrust, decrease_only=True)
         return px4_thrust_curve_inverse(s, self.thr_mdl_fac), (integral, new_rate, accel_lp)
 
@@ -191,17 +195,17 @@ def _desaturate(s: torch.Tensor, direction: torch.Tensor, inv_direction: torch.T
     on its downward thrust axis)."""
     gain = _desaturation_gain(s, inv_direction, upper)
     if decrease_only:
-        keep = gain <= 0.0
-        gain = torch.where(keep, gain, torch.zeros_like(gain))
+        keep = (gain <= 0.0).to(s.dtype)
+        s = torch.addcmul(s, gain * keep, direction)
+        return torch.addcmul(s, _desaturation_gain(s, inv_direction, upper) * keep, direction, value=0.5)
     s = torch.addcmul(s, gain, direction)
-    half = 0.5 * _desaturation_gain(s, inv_direction, upper)
-    return torch.addcmul(s, torch.where(keep, half, torch.zeros_like(half)) if decrease_only else half, direction)
+    return torch.addcmul(s, _desaturation_gain(s, inv_direction, upper), direction, value=0.5)
 
 
 def _desaturation_gain(s: torch.Tensor, inv_direction: torch.Tensor, upper: float) -> torch.Tensor:
-    """PX4's computeDesaturationGain: most negative plus most positive per-motor correction, (B, 1)."""
-    k = (s.clamp(0.0, upper) - s) * inv_direction
-    k_min, k_max = torch.aminmax(k, dim=-1, keepdim=True)
+    """PX4's computeDesaturationGain, (B, 1): the most negative plus the most positive per-motor correction
+    (each 0 if there is none)."""
+    k_min, k_max = torch.aminmax((s.clamp(0.0, upper) - s) * inv_direction, dim=-1, keepdim=True)
     return k_min.clamp(max=0.0) + k_max.clamp(min=0.0)
 
 

@@ -12,23 +12,40 @@ motor command fraction (PWM / 65536) and the body-rate setpoint in rad/s FLU.
 :func:`sfdeploy.vehicle.commands.ctbr_to_firmware` turns a CTBR command in N
 into that, using the vehicle calibration the controller believes in.
 
+Layout: the simulator computes on component-major tensors ((3, B), (4, B)), so
+every elementwise operation runs over the batch in contiguous memory; the
+``State`` it exposes holds (B, 3) / (B, 4) transposed views of them (in-place
+writes through ``sim.state`` reach the simulator).
+
 The whole control period is one pure function of tensors
-(:meth:`Simulator._control_period`), so ``compile=True`` hands it to
-``torch.compile`` as a single graph; eager and compiled run the same code.
+(:meth:`Simulator._control_period`); eager and compiled run the same code.
+``compile=True`` traces it once per configuration (``make_fx``) and hands the
+graph to inductor: no dynamo guards run per step, so a batch of one costs tens
+of microseconds. In that trace every tensor attribute of the simulator, the
+rate controller and the effects is an input (``set_params`` and effect state
+such as wind keep working); Python numbers are constants of the trace.
 """
 
 from __future__ import annotations
 
+import math
+import operator
+
 import torch
 
+from ..errors import InputError
 from ..frames import quat_integrate, quat_rotate, quat_rotate_inverse
 from ..types import State
-from ..units import PWM_FULL_SCALE
 from ..vehicle import VehicleModel
 from .effects import BatterySag, Effect, EffectInputs, Latency, StateNoise, make_effect
 from .rate_control import make_rate_controller
 
 PARAMS = ("mass", "inertia", "k_f", "motor_tau_up", "motor_tau_down")
+
+
+def _component_major(batch: int, n: int, **kw) -> torch.Tensor:
+    """A (B, n) tensor of zeros stored component-major: the transposed view of an (n, B) tensor."""
+    return torch.zeros(n, batch, **kw).T
 
 
 class Simulator:
@@ -55,6 +72,8 @@ class Simulator:
         ground: bool = True,
         compile: bool = False,
     ):
+        if physics_substeps < 1:
+            raise InputError(f"physics_substeps: expected at least 1, got {physics_substeps}")
         self.vehicle = vehicle
         self.batch_size = batch_size
         self.device = torch.device(device)
@@ -71,14 +90,19 @@ class Simulator:
         B = batch_size
         kw = {"device": self.device, "dtype": dtype}
 
-        # vehicle constants
+        # vehicle constants, component-major. (6, 4) maps from per-motor thrust and from omega^2 to the body
+        # wrench (torque roll y_i f_i, pitch -x_i f_i, yaw drag moment; then force (0, 0, sum f_i))
         pos = vehicle.rotor_positions(dtype).to(self.device)
-        # per-motor thrust -> body torque (roll y_i f_i, pitch -x_i f_i); omega^2 -> yaw drag moment
-        self._thrust_to_torque = torch.stack((pos[:, 1], -pos[:, 0], torch.zeros(4, **kw)), dim=-1)  # (4, 3)
         dirs = torch.tensor(vehicle.rotor_directions, **kw)
-        self._omega2_to_torque = torch.stack((torch.zeros(4, **kw), torch.zeros(4, **kw), -vehicle.k_m * dirs), dim=-1)
-        self._gravity = torch.tensor([0.0, 0.0, -vehicle.gravity], **kw)
-        self._k_f_nominal = vehicle.k_f  # the motor map gives rotor speed for the nominal k_f
+        zeros, ones = torch.zeros(4, **kw), torch.ones(4, **kw)
+        self._thrust_to_wrench = torch.stack((pos[:, 1], -pos[:, 0], zeros, zeros, zeros, ones))
+        self._omega2_to_wrench = torch.stack((zeros, zeros, -vehicle.k_m * dirs, zeros, zeros, zeros))
+        self._gravity = torch.tensor([[0.0], [0.0], [-vehicle.gravity]], **kw)
+        self._ground_floor = torch.tensor([[-math.inf], [-math.inf], [0.0]], **kw)
+        self._zero = torch.zeros((), **kw)
+        self._inv_k_f_nominal = torch.tensor(1.0 / vehicle.k_f, **kw)  # the motor map gives rotor speed for it
+        self._dt_rate = torch.tensor(self.dt_rate, **kw)
+        self._h = torch.tensor(self.dt_rate / physics_substeps, **kw)  # rigid-body step, s
         # per-env parameters
         self.mass = torch.full((B,), vehicle.mass, **kw)
         self.inertia = vehicle.inertia_tensor(dtype).to(self.device).expand(B, 3, 3).clone()
@@ -101,28 +125,35 @@ class Simulator:
         self.controller = make_rate_controller(vehicle, self.device, dtype)
 
         self.state = State(
-            p=torch.zeros(B, 3, **kw), q=torch.zeros(B, 4, **kw), v=torch.zeros(B, 3, **kw),
-            w=torch.zeros(B, 3, **kw), rotor_speed=torch.zeros(B, 4, **kw),
+            p=_component_major(B, 3, **kw), q=_component_major(B, 4, **kw), v=_component_major(B, 3, **kw),
+            w=_component_major(B, 3, **kw), rotor_speed=_component_major(B, 4, **kw),
             vbat=torch.full((B,), vehicle.battery_nominal, **kw),
         )
         self.t = torch.zeros(B, **kw)
-        self.specific_force = torch.zeros(B, 3, **kw)  # body frame, m/s^2 (what an accelerometer reads)
-        self.motor_command = torch.zeros(B, 4, **kw)  # last motor command fractions
+        self.specific_force = _component_major(B, 3, **kw)  # (B, 3) body frame, m/s^2 (what an accelerometer reads)
+        self.motor_command = _component_major(B, 4, **kw)  # (B, 4) last motor command fractions
         self.controller_state = self.controller.initial_state(B, self.device, dtype)
-        self._cmd_queue = torch.zeros(self.delay_steps + 1, B, 4, **kw)
-        self._period_fn = torch.compile(self._control_period, dynamic=False) if compile else self._control_period
+        self._cmd_queue = torch.zeros(self.delay_steps + 1, 4, B, **kw)  # (thrust, rates) component-major
+        self._compiled = _CompiledPeriod(self) if compile else None
         self.reset()
 
     # -- parameters and reset ----------------------------------------------
+    PER_ENV = ("inertia", "_inertia_diag", "_inertia_inv", "_inv_mass", "_k_f_row", "_alpha_up", "_alpha_down")
+    """The per-env tensors the control period reads (set by :meth:`_derive_params`)."""
+
     def _derive_params(self) -> None:
-        self._inertia_diag = self.inertia.diagonal(dim1=-2, dim2=-1).contiguous()
-        self._diagonal = bool((self.inertia - torch.diag_embed(self._inertia_diag)).abs().max() == 0)
-        self._inertia_inv = torch.linalg.inv(self.inertia)
-        self._inv_mass = (1.0 / self.mass).unsqueeze(-1)
-        self._k_f_col = self.k_f.unsqueeze(-1)
-        self._alpha_up = (self.dt_rate / self.motor_tau_up).clamp(max=1.0).unsqueeze(-1)
-        self._alpha_down = (self.dt_rate / self.motor_tau_down).clamp(max=1.0).unsqueeze(-1)
+        """Component-major per-env quantities the control period uses, from the public parameters."""
+        diag = self.inertia.diagonal(dim1=-2, dim2=-1)
+        self._diagonal = bool((self.inertia - torch.diag_embed(diag)).abs().max() == 0)
+        self._inertia_diag = diag.T.contiguous()  # (3, B)
+        self._inertia_inv = torch.linalg.inv(self.inertia)  # (B, 3, 3)
+        self._inv_mass = (1.0 / self.mass).unsqueeze(0)  # (1, B)
+        self._k_f_row = self.k_f.unsqueeze(0)
+        self._alpha_up = (self.dt_rate / self.motor_tau_up).clamp(max=1.0).unsqueeze(0)
+        self._alpha_down = (self.dt_rate / self.motor_tau_down).clamp(max=1.0).unsqueeze(0)
         self._symmetric_motors = bool((self.motor_tau_up == self.motor_tau_down).all())
+        if getattr(self, "_compiled", None) is not None:
+            self._compiled.last = None  # the configuration may have changed
 
     def set_params(self, env_ids: torch.Tensor | None = None, **values: torch.Tensor) -> None:
         """Set per-env parameters: mass (kg), inertia (3x3 kg m^2), k_f, motor_tau_up/_down (s)."""
@@ -156,7 +187,7 @@ class Simulator:
         self.motor_command[sel] = self.vehicle.hover_command() if hover else 0.0
         self.controller.reset_state(self.controller_state, sel, s.w[sel])
         hover_cmd = self.vehicle.hover_command() if hover else 0.0
-        self._cmd_queue[:, sel] = torch.tensor([hover_cmd, 0.0, 0.0, 0.0], **kw)
+        self._cmd_queue[:, :, sel] = torch.tensor([[hover_cmd], [0.0], [0.0], [0.0]], **kw)
         for e in self.effects:
             e.reset(self.batch_size, self.device, self.generator, env_ids)
 
@@ -172,102 +203,113 @@ class Simulator:
         rate_setpoint: (B, 3) body-rate setpoint, rad/s, FLU.
         Returns the (true) state after the step.
         """
-        cmd = torch.cat((thrust_command.unsqueeze(-1), rate_setpoint), dim=-1).to(self.dtype)
-        if self.delay_steps:
-            self._cmd_queue = torch.cat((self._cmd_queue[1:], cmd.unsqueeze(0)), dim=0)
-            cmd = self._cmd_queue[0]
+        s = self.state
+        state = (s.p, s.q, s.v, s.w, s.rotor_speed, s.vbat, self.t)
         if self._force_effects:
             # stateful effects (wind) move once per control period, outside the pure function
-            s = self.state
-            x = self._effect_inputs(s.p, s.q, s.v, s.w, s.rotor_speed, s.vbat, self.t,
-                                    self._k_f_col * s.rotor_speed.square())
+            p, q, v, w, rotor = (x.T for x in state[:5])
+            x = self._effect_inputs(p, q, v, w, rotor, s.vbat, self.t, self._k_f_row * rotor.square())
             for e in self._force_effects:
                 e.advance(self.dt, x, self.generator)
-        s = self.state
-        out = self._period_fn(s.p, s.q, s.v, s.w, s.rotor_speed, s.vbat, self.t, self.controller_state, cmd)
-        s.p, s.q, s.v, s.w, s.rotor_speed, s.vbat, self.t, self.controller_state, self.motor_command, \
-            self.specific_force = out
+        args = (state, self.controller_state, thrust_command, rate_setpoint, self._cmd_queue if self.delay_steps else None)
+        out = self._compiled(args) if self._compiled is not None else self._control_period(*args)
+        state, self.controller_state, self.motor_command, self.specific_force, queue = out
+        s.p, s.q, s.v, s.w, s.rotor_speed, s.vbat, self.t = state
+        if queue is not None:
+            self._cmd_queue = queue
         return s
 
-    def _control_period(self, p, q, v, w, rotor, vbat, t, ctrl_state, cmd):
-        """One control period as a pure function of tensors (see the module docstring)."""
-        thrust_cmd, rate_sp = cmd[:, 0], cmd[:, 1:]
-        motors = rotor
-        specific_force = torch.zeros_like(v)
+    def _control_period(self, state, ctrl_state, thrust_command, rate_setpoint, cmd_queue):
+        """One control period as a pure function of tensors.
+
+        state: (p (B, 3) m, q (B, 4), v (B, 3) m/s, w (B, 3) rad/s, rotor speed (B, 4) rad/s, vbat (B,) V,
+        t (B,) s), the (B, n) ones component-major (transposed views); ctrl_state: the rate controller's state;
+        thrust_command (B,) command fraction and rate_setpoint (B, 3) rad/s FLU as given to :meth:`step`;
+        cmd_queue: (delay + 1, 4, B) commands in flight (``latency``) or None.
+        Returns (state after dt, ctrl_state, motor commands (B, 4), specific force (B, 3) m/s^2, cmd_queue).
+        The arithmetic runs on the component-major (n, B) tensors.
+        """
+        p, q, v, w, rotor = (x.T for x in state[:5])
+        vbat, t = state[5:]
+        cmd = torch.cat((thrust_command.unsqueeze(0), rate_setpoint.T)).to(self.dtype)  # (4, B)
+        if cmd_queue is not None:
+            cmd_queue = torch.cat((cmd_queue[1:], cmd.unsqueeze(0)))
+            cmd = cmd_queue[0]
+        thrust_cmd, rate_sp = cmd[0], cmd[1:].T
         for _ in range(self.rate_ticks):
-            motors, ctrl_state = self.controller(ctrl_state, thrust_cmd, rate_sp, w, self.dt_rate)
-            target = torch.sqrt(self.vehicle.thrust_map.thrust(motors, vbat.unsqueeze(-1)) / self._k_f_nominal)
+            motors, ctrl_state = self.controller(ctrl_state, thrust_cmd, rate_sp, w.T, self.dt_rate)
+            motors = motors.T
+            target = torch.sqrt(self.vehicle.thrust_map.thrust(motors, vbat) * self._inv_k_f_nominal)
             if self._symmetric_motors:
                 alpha = self._alpha_up
             else:
                 alpha = torch.where(target >= rotor, self._alpha_up, self._alpha_down)
-            rotor = rotor + alpha * (target - rotor)
-            h = self.dt_rate / self.physics_substeps
+            rotor = torch.lerp(rotor, target, alpha)
             for _ in range(self.physics_substeps):
-                p, q, v, w, vbat, specific_force = self._rigid_body(p, q, v, w, rotor, vbat, t, h)
-            t = t + self.dt_rate
-        return p, q, v, w, rotor, vbat, t, ctrl_state, motors, specific_force
+                p, q, v, w, vbat, specific_force = self._rigid_body(p, q, v, w, rotor, vbat, t)
+            t = t + self._dt_rate
+        return (p.T, q.T, v.T, w.T, rotor.T, vbat, t), ctrl_state, motors.T, specific_force.T, cmd_queue
 
     @staticmethod
     def _effect_inputs(p, q, v, w, rotor, vbat, t, motor_thrust) -> EffectInputs:
-        return EffectInputs(p=p, v=v, q=q, v_body=quat_rotate_inverse(q, v), w=w, rotor_speed=rotor,
-                            motor_thrust=motor_thrust, vbat=vbat, t=t)
+        """What the effects see, (B, n) views of the component-major tensors."""
+        return EffectInputs(p=p.T, v=v.T, q=q.T, v_body=quat_rotate_inverse(q, v, dim=0).T, w=w.T,
+                            rotor_speed=rotor.T, motor_thrust=motor_thrust.T, vbat=vbat, t=t)
 
-    def _rigid_body(self, p, q, v, w, rotor, vbat, t, h):
-        """Forces and torques of the current rotor speeds, then one semi-implicit Euler step of h s."""
+    def _rigid_body(self, p, q, v, w, rotor, vbat, t):
+        """Forces and torques of the current rotor speeds, then one semi-implicit Euler step of ``self._h`` s."""
         omega2 = rotor * rotor
-        thrust = self._k_f_col * omega2  # (B, 4) N
-        force_body = None
-        force_world = None
-        torque = omega2 @ self._omega2_to_torque
+        thrust = self._k_f_row * omega2  # (4, B) N
+        drag = self._omega2_to_wrench @ omega2
+        force_body = force_world = torque = None
         if self._force_effects:
             x = self._effect_inputs(p, q, v, w, rotor, vbat, t, thrust)
             if self._battery is not None:
                 vbat = self._battery.voltage(x, self.vehicle.motor_thrust_max())
                 x.vbat = vbat
-            force_body, force_world, thrust, torque = self._effect_contributions(x, thrust, torque)
-        torque = torque + thrust @ self._thrust_to_torque
-        collective = thrust.sum(-1, keepdim=True)
-        # specific force in the body frame: thrust along +z plus effect forces
-        f_body = torch.cat((torch.zeros_like(v[:, :2]), collective), dim=-1)
+            force_body, force_world, thrust, torque = self._effect_contributions(x, thrust)
+        # body torque, then the specific force in the body frame: thrust along +z plus effect forces
+        torque_rotors, f_body = torch.addmm(drag, self._thrust_to_wrench, thrust).split_with_sizes((3, 3))
+        torque = torque_rotors if torque is None else torque_rotors + torque
         if force_body is not None:
             f_body = f_body + force_body
         if force_world is not None:
-            f_body = f_body + quat_rotate_inverse(q, force_world)
+            f_body = f_body + quat_rotate_inverse(q, force_world, dim=0)
         specific_force = f_body * self._inv_mass
-        accel = quat_rotate(q, specific_force) + self._gravity
+        accel = quat_rotate(q, specific_force, dim=0) + self._gravity
         if self._diagonal:
-            Jw = self._inertia_diag * w
-            w_dot = (torque - torch.cross(w, Jw, dim=-1)) / self._inertia_diag
+            w_dot = (torque - torch.linalg.cross(w, self._inertia_diag * w, dim=0)) / self._inertia_diag
         else:
-            Jw = (self.inertia @ w.unsqueeze(-1)).squeeze(-1)
-            w_dot = (self._inertia_inv @ (torque - torch.cross(w, Jw, dim=-1)).unsqueeze(-1)).squeeze(-1)
-        v = v + accel * h
-        p = p + v * h
-        w = w + w_dot * h
-        q = quat_integrate(q, w, h)
+            Jw = (self.inertia @ w.T.unsqueeze(-1)).squeeze(-1).T
+            w_dot = (self._inertia_inv @ (torque - torch.linalg.cross(w, Jw, dim=0)).T.unsqueeze(-1)).squeeze(-1).T
+        h = self._h
+        v = torch.addcmul(v, accel, h)
+        p = torch.addcmul(p, v, h)
+        w = torch.addcmul(w, w_dot, h)
+        q = quat_integrate(q, w, self.dt_rate / self.physics_substeps, dim=0)
         if self.ground:
             # a flat ground at z = 0: no penetration; a vehicle on the ground neither slides nor spins
-            on_ground = (p[:, 2:3] < 0.0)
-            p = torch.cat((p[:, :2], p[:, 2:3].clamp_min(0.0)), dim=-1)
-            v = torch.where(on_ground, torch.zeros_like(v), v)
-            w = torch.where(on_ground, torch.zeros_like(w), w)
+            on_ground = torch.lt(p[2:3], self._zero)
+            p = torch.maximum(p, self._ground_floor)
+            v = torch.where(on_ground, self._zero, v)
+            w = torch.where(on_ground, self._zero, w)
         return p, q, v, w, vbat, specific_force
 
-    def _effect_contributions(self, x: EffectInputs, thrust: torch.Tensor, torque: torch.Tensor):
-        force_body = torch.zeros_like(x.v)
-        force_world = torch.zeros_like(x.v)
+    def _effect_contributions(self, x: EffectInputs, thrust: torch.Tensor):
+        """The effects' terms (given as (B, n)), component-major: body and world forces and torque (3, B; None
+        where no effect contributes) and the per-motor thrust (4, B) they change."""
+        force_body = force_world = torque = None
         for e in self._force_effects:
             if (k := e.thrust_scale(x)) is not None:
-                thrust = thrust * k
+                thrust = thrust * k.T
             if (a := e.thrust_add(x)) is not None:
-                thrust = thrust + a
+                thrust = thrust + a.T
             if (f := e.force_body(x)) is not None:
-                force_body = force_body + f
+                force_body = f.T if force_body is None else force_body + f.T
             if (f := e.force_world(x)) is not None:
-                force_world = force_world + f
+                force_world = f.T if force_world is None else force_world + f.T
             if (m := e.torque_body(x)) is not None:
-                torque = torque + m
+                torque = m.T if torque is None else torque + m.T
         return force_body, force_world, thrust, torque
 
     # -- what sensors and estimators see ------------------------------------
@@ -286,3 +328,128 @@ class Simulator:
         s.w = s.w + noise(s.w, n.rate_std)
         s.q = quat_integrate(s.q, noise(s.w, n.att_std), 1.0)  # a small random rotation
         return s
+
+
+def _small_mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(M, K) @ (K, N) as a broadcast product summed over K: inductor fuses it with its neighbours."""
+    if a.shape[-1] > 8:
+        return NotImplemented
+    return (a.unsqueeze(-1) * b.unsqueeze(-3)).sum(-2)
+
+
+def _small_addmm(c: torch.Tensor, a: torch.Tensor, b: torch.Tensor, *, beta=1, alpha=1) -> torch.Tensor:
+    prod = _small_mm(a, b)
+    if prod is NotImplemented:
+        return NotImplemented
+    return c * beta + prod * alpha if (beta, alpha) != (1, 1) else c + prod
+
+
+class _Trace:
+    """:meth:`Simulator._control_period` traced to an aten graph with ``make_fx`` and compiled by inductor.
+
+    Graph inputs: the period's arguments, the per-env parameters (``Simulator.PER_ENV``) and every tensor
+    attribute of the effects (their state, e.g. the wind), so :meth:`Simulator.set_params` and effect state
+    work without a new trace. The simulator's own constants and the rate controller's tensors are constants
+    of the trace; :meth:`constants_unchanged` tells if one of the latter was replaced or written since.
+    Matrix products with a tiny inner dimension (the mixer, the rotor wrench) are traced as broadcast sums
+    so that inductor fuses the whole period into one kernel.
+    """
+
+    def __init__(self, sim: Simulator, args: tuple):
+        from torch._inductor import compile as inductor_compile
+        from torch.fx.experimental.proxy_tensor import make_fx
+
+        aten = torch.ops.aten
+        slots = [(sim, k) for k in sim.PER_ENV]
+        slots += [(e, k) for e in sim.effects for k, val in vars(e).items() if isinstance(val, torch.Tensor)]
+        self.constants = [(sim.controller, k, val, val._version) for k, val in vars(sim.controller).items()
+                          if isinstance(val, torch.Tensor)]
+        self.n_ctrl, self.has_queue = len(args[1]), args[4] is not None
+        flat_args = _flatten(args)
+        n_args = len(flat_args)
+
+        def period(*xs):
+            saved = [getattr(o, k) for o, k in slots]
+            for (o, k), x in zip(slots, xs[n_args:]):
+                setattr(o, k, x)
+            try:
+                out = sim._control_period(*_unflatten(xs[:n_args], self.n_ctrl, self.has_queue))
+            finally:
+                for (o, k), x in zip(slots, saved):
+                    setattr(o, k, x)
+            # views (of inputs, e.g. the D-term memory) come back as fresh tensors: no aliasing at runtime
+            return [x.clone() if x._is_view() else x for x in _flatten(out)]
+
+        example = flat_args + [getattr(o, k) for o, k in slots]
+        gm = make_fx(period, decomposition_table={aten.mm.default: _small_mm, aten.addmm.default: _small_addmm})(
+            *example)
+        # keep only the parameters the period really reads
+        placeholders = [n for n in gm.graph.nodes if n.op == "placeholder"]
+        used = [i for i, n in enumerate(placeholders) if i < n_args or n.users]
+        for i, node in enumerate(placeholders):
+            if i not in used:
+                gm.graph.erase_node(node)
+        for node in gm.graph.nodes:
+            node.meta.pop("val", None)
+        gm.recompile()
+        self.slots = [slots[i - n_args] for i in used if i >= n_args]
+        with torch.no_grad():
+            self.fn = inductor_compile(gm, [example[i] for i in used], options={"freezing": True, "cpp_wrapper": True})
+
+    def constants_unchanged(self) -> bool:
+        return all(getattr(o, k) is val and val._version == version for o, k, val, version in self.constants)
+
+    def __call__(self, args: tuple):
+        out = self.fn(*_flatten(args), *[getattr(o, k) for o, k in self.slots])
+        return _unflatten(out, self.n_ctrl, self.has_queue)
+
+
+class _CompiledPeriod:
+    """The compiled control period of one simulator: a :class:`_Trace` per configuration and input layout.
+
+    A step whose inputs are the previous step's outputs (the usual case) reuses the previous trace after an
+    identity check; anything else (a replaced state tensor, a command of another dtype or layout, changed
+    parameters) looks the layout up and traces it if it is new.
+    """
+
+    def __init__(self, sim: Simulator):
+        self.sim = sim
+        self.traces: dict[tuple, _Trace] = {}
+        self.last: tuple | None = None  # (output tensors, command layout, trace) of the previous step
+
+    def __call__(self, args: tuple):
+        state, ctrl, thrust, rates, queue = args
+        carried = (*state, *ctrl) if queue is None else (*state, *ctrl, queue)
+        cmd_layout = (_layout(thrust), _layout(rates))
+        last = self.last
+        if (last is not None and len(carried) == len(last[0]) and all(map(operator.is_, carried, last[0]))
+                and cmd_layout == last[1] and last[2].constants_unchanged()):
+            trace = last[2]
+        else:
+            sim = self.sim
+            key = (sim._symmetric_motors, sim._diagonal, tuple(_layout(x) for x in _flatten(args)))
+            trace = self.traces.get(key)
+            if trace is None or not trace.constants_unchanged():
+                trace = self.traces[key] = _Trace(sim, args)
+        out = trace(args)
+        state, ctrl, _, _, queue = out
+        self.last = ((*state, *ctrl) if queue is None else (*state, *ctrl, queue), cmd_layout, trace)
+        return out
+
+
+def _layout(x: torch.Tensor) -> tuple:
+    """dtype, shape and the strides that matter (none for dimensions of size 1) of a tensor."""
+    return x.dtype, x.shape, tuple(st if n > 1 else 0 for n, st in zip(x.shape, x.stride()))
+
+
+def _flatten(args: tuple) -> list[torch.Tensor]:
+    """(state, ctrl_state, thrust, rates, queue or None), the period's arguments, as a flat list."""
+    state, ctrl, thrust, rates, queue = args
+    return [*state, *ctrl, thrust, rates] if queue is None else [*state, *ctrl, thrust, rates, queue]
+
+
+def _unflatten(flat, n_ctrl: int, has_queue: bool) -> tuple:
+    """Inverse of :func:`_flatten` for the arguments and for the period's results, which have the same
+    structure: (state, ctrl_state, motors or thrust, specific force or rates, queue or None)."""
+    return (tuple(flat[:7]), tuple(flat[7:7 + n_ctrl]), flat[7 + n_ctrl], flat[8 + n_ctrl],
+            flat[9 + n_ctrl] if has_queue else None)
