@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -96,6 +97,19 @@ def _plain(x):
     return x
 
 
+def _as_numbers(body: str, width: int) -> np.ndarray | None:
+    """The data lines as floats (empty cells NaN) parsed in one go by numpy, or None if any line or cell
+    is malformed (then the caller parses cell by cell to name the problem)."""
+    if not body.strip():
+        return None
+    body = re.sub(r"(?m)(?<=,)(?=,|$)|^(?=,)", "nan", body)
+    try:
+        data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, dtype=np.float64)
+    except ValueError:
+        return None
+    return data if data.shape[1] == width else None
+
+
 @dataclass
 class FlightLog:
     """A flight log in memory: ``columns`` maps names to float arrays of equal length; ``meta`` the sidecar."""
@@ -134,12 +148,14 @@ def read_flight_log(path: str | Path) -> FlightLog:
     missing = [c for c in REQUIRED_COLUMNS if c not in header]
     if missing:
         raise InputError(f"flight log {p}: missing column {missing[0]!r}")
-    rows = list(reader)
     truncated = 0
+    data = _as_numbers(text.partition("\n")[2], len(header))
+    rows = [] if data is not None else list(reader)  # the slow path finds and names a bad cell
     if rows and len(rows[-1]) != len(header) and not text.endswith("\n"):
         rows.pop()
         truncated = 1
-    data = np.full((len(rows), len(header)), np.nan)
+    if data is None:
+        data = np.full((len(rows), len(header)), np.nan)
     for i, row in enumerate(rows):
         if len(row) != len(header):
             raise InputError(f"flight log {p}: line {i + 2} has {len(row)} fields, expected {len(header)}")
@@ -150,7 +166,7 @@ def read_flight_log(path: str | Path) -> FlightLog:
                 data[i, j] = float(cell)
             except ValueError:
                 raise InputError(f"flight log {p}: line {i + 2}, column {header[j]!r}: {cell!r} is not a number") from None
-    if len(rows) == 0:
+    if len(data) == 0:
         raise InputError(f"flight log {p}: no data rows")
     meta = {}
     side = sidecar_path(p)

@@ -362,3 +362,28 @@ def parse_effects_spec(spec: str) -> dict[str, dict]:
         out[current][key] = nums[0] if len(nums) == 1 else nums
     validate_effects(out, field="--effects")
     return out
+
+
+def apply_effects(effects: list[Effect], x: EffectInputs, thrust: torch.Tensor, torque: torch.Tensor
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Every force effect's contribution, in list order: thrust scaled and added per motor, body and
+    world forces summed, torques added.
+
+    thrust: (B, 4) N per motor before the effects; torque: (B, 3) N m body. Returns
+    ``(force_body (B, 3) N, force_world (B, 3) N, thrust (B, 4) N, torque (B, 3) N m)``. The
+    simulator and the model check both call this, so a term means the same thing in both.
+    """
+    force_body = torch.zeros_like(x.v)
+    force_world = torch.zeros_like(x.v)
+    for e in effects:
+        if (k := e.thrust_scale(x)) is not None:
+            thrust = thrust * k
+        if (a := e.thrust_add(x)) is not None:
+            thrust = thrust + a
+        if (f := e.force_body(x)) is not None:
+            force_body = force_body + f
+        if (f := e.force_world(x)) is not None:
+            force_world = force_world + f
+        if (m := e.torque_body(x)) is not None:
+            torque = torque + m
+    return force_body, force_world, thrust, torque

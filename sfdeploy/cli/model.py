@@ -1,0 +1,275 @@
+"""``sfdeploy model check | add``: compare the model with a log, find the missing effect, add it."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from rich.table import Table
+
+from ..errors import InputError
+from ..paths import resolve
+from ..vehicle import save_vehicle
+from rich.console import Console
+
+from .common import add_vehicle_arg, console as _console, err_console, print_json, vehicle_from_args
+
+ROUND = {"N": 1e3, "N m": 1e3}  # shown in mN and mN m
+SHORT = {"horizontal force": "force xy", "vertical force": "force z", "roll/pitch torque": "torque xy",
+         "yaw torque": "torque z"}
+# the tables need about 120 columns: use them when printing into a file or pipe
+console = _console if _console.is_terminal else Console(highlight=False, width=120)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from ..modelcheck import CANDIDATES
+
+    p = sub.add_parser("model", help="check the vehicle model against a flight log; add the missing effect",
+                       description="Compare the vehicle model with what a flight log measured, see where it "
+                                   "fails, find the missing physical effect and add it.")
+    msub = p.add_subparsers(dest="model_command", metavar="SUBCOMMAND")
+    c = msub.add_parser("check", help="replay a log through the model: errors, regimes, candidate effects",
+                        description="Replay a log's rotor speeds or motor commands through the model, report the "
+                                    "one-step force/torque and open-loop velocity/attitude errors, where they are "
+                                    "largest, and the ranked candidate missing effects.")
+    c.add_argument("log", help="flight log: our CSV or a Crazyflie uSD binary log (.usd)")
+    _common(c)
+    c.add_argument("--plot", nargs="?", const="model_check", default=None, metavar="DIR",
+                   help="write residual figures into DIR (default model_check/)")
+    c.set_defaults(func=run_check)
+    a = msub.add_parser("add", help="refit with an effect added and write the new vehicle file",
+                        description="Fit EFFECT to the log (jointly with k_f and the effects already in the file "
+                                    "where that predicts the held-out part better) and write the vehicle with it.")
+    a.add_argument("effect", help=f"the effect to add: {', '.join(CANDIDATES)}")
+    a.add_argument("--log", required=True, help="flight log: our CSV or a Crazyflie uSD binary log (.usd)")
+    _common(a)
+    a.add_argument("--joint", choices=("auto", "none", "all"), default="auto",
+                   help="fit jointly with k_f and the file's effects: auto (if better on held-out data), none, all")
+    a.add_argument("-o", "--out", required=True, help="the new vehicle YAML")
+    a.add_argument("--plot", nargs="?", const="model_check", default=None, metavar="DIR",
+                   help="write the before/after figure into DIR (default model_check/)")
+    a.set_defaults(func=run_add)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    add_vehicle_arg(p, "vehicle model to check")
+    p.add_argument("--horizon", type=float, default=0.5, help="open-loop prediction horizon, s (default 0.5)")
+    p.add_argument("--inputs", choices=("auto", "rpm", "motors"), default="auto",
+                   help="replay rotor speeds (rpm), motor commands through the thrust map (motors), or auto")
+    p.add_argument("--block", type=float, default=0.05, help="averaging block, s (default 0.05)")
+    p.add_argument("--train-fraction", type=float, default=0.6,
+                   help="first part of the log used for fitting; the rest is held out (default 0.6)")
+    p.add_argument("--json", action="store_true", help="print everything as JSON numbers")
+
+
+def _options(args: argparse.Namespace):
+    from ..modelcheck.check import Options
+
+    if not 0.01 <= args.horizon <= 5.0:
+        raise InputError(f"--horizon {args.horizon}: expected 0.01..5 s")
+    if not 0.0 < args.block <= 1.0:
+        raise InputError(f"--block {args.block}: expected 0..1 s")
+    return Options(horizon=args.horizon, inputs=args.inputs, block=args.block, train_fraction=args.train_fraction)
+
+
+def _log_path(text: str) -> Path:
+    p = resolve(text)
+    if not p.is_file():
+        raise InputError(f"log {text}: not found")
+    return p
+
+
+def _num(x: float, unit: str = "") -> str:
+    return f"{x * ROUND.get(unit, 1.0):.3g}"
+
+
+def _unit(unit: str) -> str:
+    return {"N": "mN", "N m": "mN m"}.get(unit, unit)
+
+
+def _params_text(values: dict, units: bool = True) -> str:
+    """``k_d = 2.03e-06 ± 2e-08 unit``; vector elements ``scale[0..3]`` joined as ``scale = a/b/c/d ± s``."""
+    grouped: dict[str, list] = {}
+    for label, (v, s, u) in values.items():
+        grouped.setdefault(label.split("[")[0], []).append((v, s, u))
+    parts = []
+    for name, items in grouped.items():
+        vals = "/".join(f"{v:.4g}" for v, _, _ in items)
+        sig = max(s for _, s, _ in items)
+        unit = f" {items[0][2]}" if units and items[0][2] else ""
+        parts.append(f"{name} = {vals} ± {sig:.2g}{unit}")
+    return ", ".join(parts)
+
+
+# ---------------------------------------------------------------------------
+# check
+# ---------------------------------------------------------------------------
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from ..modelcheck.check import model_check
+    from ..modelcheck.plots import plot_residual_regimes, plot_residual_time
+
+    vehicle = vehicle_from_args(args.vehicle)
+    path = _log_path(args.log)
+    started = time.perf_counter()
+    with err_console.status("model check", spinner="dots") as status:
+        rep = model_check(path, vehicle, _options(args),
+                          progress=None if args.json else (lambda what: status.update(f"fitting {what}")))
+    elapsed = time.perf_counter() - started
+    plots = {}
+    if args.plot:
+        stem = Path(args.plot) / path.stem
+        plots["time"] = str(plot_residual_time(rep.block_times, {"measured - model": rep.residual}, rep.train_end,
+                                               f"{stem}_residual_time.png", f"{path.name}: residual of {vehicle.name}"))
+        plots["regimes"] = str(plot_residual_regimes(rep.variables, rep.residual, f"{stem}_residual_regimes.png",
+                                                     f"{path.name}: residual of {vehicle.name} by regime"))
+    if args.json:
+        print_json({**rep.to_dict(), "plots": plots, "elapsed_s": elapsed})
+        return 0
+    _print_check(rep, args, vehicle)
+    for name, p in plots.items():
+        console.print(f"figure ({name}): {p}")
+    return 0
+
+
+def _print_check(rep, args, vehicle) -> None:
+    from ..modelcheck.replay import GROUPS
+
+    tf = args.train_fraction
+    console.print(f"[bold]model check[/] — {rep.log} against {rep.vehicle} "
+                  f"({'rotor speeds' if rep.inputs == 'rpm' else 'motor commands'} replayed, force from the "
+                  f"{rep.force_source})")
+    console.print(f"{rep.samples} samples at {rep.rate_hz:.0f} Hz ({rep.duration:.1f} s); {rep.blocks} blocks of "
+                  f"{rep.block_s * 1e3:.0f} ms in flight; effects in the model: "
+                  f"{', '.join(rep.effects_in_model) or 'none'}")
+    for note in rep.notes:
+        console.print(f"[yellow]note:[/] {note}")
+    t = Table(title="One-step prediction error (measured - model, all blocks in flight)")
+    for col in ("axis", "unit", "measured RMS", "residual RMS", "residual mean", "residual as accel.", "explained"):
+        t.add_column(col, justify="right")
+    for ch, d in rep.one_step.items():
+        t.add_row(ch, _unit(d["unit"]), _num(d["measured_rms"], d["unit"]), _num(d["residual_rms"], d["unit"]),
+                  _num(d["residual_mean"], d["unit"]), f"{d['residual_rms_accel']:.3g} {d['accel_unit']}",
+                  f"{100 * d['explained']:.0f}%")
+    console.print(t)
+    ol = rep.open_loop
+    console.print(f"Open-loop prediction over {ol.horizon:g} s ({ol.windows} starts): velocity error "
+                  f"x {ol.velocity_rms[0]:.3f}, y {ol.velocity_rms[1]:.3f}, z {ol.velocity_rms[2]:.3f} m/s RMS "
+                  f"(force model, measured attitude); attitude error {ol.attitude_rms:.2f} deg RMS (torque model)")
+    t = Table(title="Where it fails (held-out residual, and the regime where it is largest)")
+    for col in ("residual", "held-out RMS", "worst regime", "RMS there", "x average"):
+        t.add_column(col, justify="right")
+    for g in GROUPS:
+        w = rep.worst.get(g)
+        unit = "N" if "force" in g else "N m"
+        t.add_row(g, f"{_num(rep.heldout_rms[g], unit)} {_unit(unit)}", w.describe() if w else "-",
+                  _num(w.rms, unit) if w else "-", f"{w.ratio:.2f}" if w else "-")
+    console.print(t)
+    kf = rep.k_f.values["k_f scale"]
+    verdict = ("[bold red]mismatch[/]: refit it (`sfdeploy model add` refits k_f jointly when that predicts "
+               "better, or `sfdeploy calibrate flight`)") if rep.k_f_mismatch else "consistent"
+    console.print(f"Thrust coefficient: this log says k_f = {kf[0] * vehicle.k_f:.4g} ± {kf[1] * vehicle.k_f:.2g} "
+                  f"N/(rad/s)^2 (file {vehicle.k_f:.4g}, {100 * (kf[0] - 1):+.1f}%): {verdict}")
+    t = Table(title=f"Candidate missing effects (fitted on the first {100 * tf:.0f}%, scored on the last "
+                    f"{100 * (1 - tf):.0f}%)")
+    for col, just in (("#", "right"), ("effect", "left"), ("fitted (± 1σ)", "left"), ("on", "left"),
+                      ("held-out", "right"), ("cut", "right"), ("ΔBIC", "right"), ("p", "right"),
+                      ("sig.", "center")):
+        t.add_column(col, justify=just, no_wrap=col in ("effect", "on", "held-out", "p"))
+    for i, r in enumerate(rep.ranking.results, 1):
+        g = r.main_group
+        unit = "N" if "force" in g else "N m"
+        t.add_row(str(i), r.name, _params_text(r.values, units=False), SHORT[g],
+                  f"{_num(r.group_rms_before[g], unit)} → {_num(r.group_rms_after[g], unit)} {_unit(unit)}",
+                  f"{100 * r.reduction():.0f}%", f"{r.d_bic:.0f}", f"{r.p_value:.1e}",
+                  "[green]yes[/]" if r.significant else "no")
+    console.print(t)
+    for name, why in rep.ranking.skipped.items():
+        console.print(f"[dim]not tried: {name} ({why})[/]")
+    best = []
+    for g in GROUPS:
+        b = rep.ranking.best_for(g)
+        if b is not None:
+            best.append(f"{g}: {b.name} (-{100 * b.reduction(g):.0f}%)")
+    console.print("Best candidate per residual: " + ("; ".join(best) if best else "none is significant"))
+    top = rep.ranking.top
+    if top is None:
+        console.print("[bold]No candidate effect is significant[/]: the model explains this log to within its noise.")
+        return
+    shows = rep.shows_in.get(top.name)
+    where = f"; in this log largest at {shows.describe()} ({shows.ratio:.1f}x its average)" if shows else ""
+    console.print(f"[bold]Top candidate: {top.name}[/] ({_params_text(top.values)}) — {top.summary} "
+                  f"({top.regime}{where}).")
+    for rival in rep.ranking.rivals(top):
+        console.print(f"[yellow]note:[/] {rival.name} explains this log almost as well (held-out score "
+                      f"{rival.score:.0f} against {top.score:.0f}): the two are hard to tell apart here.")
+    out = Path(args.vehicle).with_name(f"{Path(args.vehicle).stem}_{top.name}.yaml")
+    console.print(f"next: sfdeploy model add {top.name} --log {args.log} --vehicle {args.vehicle} -o {out}")
+
+
+# ---------------------------------------------------------------------------
+# add
+# ---------------------------------------------------------------------------
+
+
+def run_add(args: argparse.Namespace) -> int:
+    from ..modelcheck.plots import plot_residual_time
+    from ..modelcheck.refit import add_effect
+
+    vehicle = vehicle_from_args(args.vehicle)
+    path = _log_path(args.log)
+    out = Path(args.out)
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise InputError(f"-o {out}: a vehicle file is a .yaml file")
+    with err_console.status(f"fitting {args.effect}", spinner="dots"):
+        res = add_effect(path, vehicle, args.effect, _options(args), joint=args.joint, source=str(args.log))
+    new = res.vehicle.with_changes(name=out.stem)
+    header = (f"{out.stem}: {vehicle.name} + {args.effect} fitted by `sfdeploy model add` on {path.name}\n"
+              f"(provenance below; check it with: sfdeploy model check {args.log} --vehicle {out})")
+    save_vehicle(new, out, header=header)
+    plot = None
+    if args.plot:
+        ctx = res.context
+        plot = str(plot_residual_time(ctx.replay.block_times, {"before": res.residual_before,
+                                                               f"with {args.effect}": res.residual_after},
+                                      float(ctx.replay.block_times[ctx.split.val[0]]),
+                                      Path(args.plot) / f"{path.stem}_{args.effect}_before_after.png",
+                                      f"{path.name}: {vehicle.name} before and after adding {args.effect}"))
+    if args.json:
+        print_json({**res.to_dict(), "vehicle_file": str(out), "plot": plot})
+        return 0
+    _print_add(res, args, vehicle, out)
+    if plot:
+        console.print(f"figure: {plot}")
+    return 0
+
+
+def _print_add(res, args, vehicle, out: Path) -> None:
+    from ..modelcheck.replay import GROUPS
+
+    fit = res.chosen.fit
+    console.print(f"[bold]model add {res.effect}[/] — fitted {res.chosen.label} on the first "
+                  f"{100 * args.train_fraction:.0f}% of {Path(args.log).name}: {_params_text(fit.values)}")
+    if len(res.variants) > 1:
+        console.print("variants (held-out error, noise units): " + ", ".join(
+            f"{v.label} {v.heldout_sse:.0f}" for v in res.variants))
+    t = Table(title="Held-out error before and after")
+    for col in ("residual", "before", "after", "change"):
+        t.add_column(col, justify="right")
+    for g in GROUPS:
+        unit = "N" if "force" in g else "N m"
+        t.add_row(g, f"{_num(res.heldout_before[g], unit)} {_unit(unit)}", _num(res.heldout_after[g], unit),
+                  f"{-100 * res.reduction(g):+.0f}%")
+    b, a = res.open_loop_before, res.open_loop_after
+    vb, va = (b.velocity_rms ** 2).sum() ** 0.5, (a.velocity_rms ** 2).sum() ** 0.5
+    t.add_row(f"open-loop velocity ({b.horizon:g} s)", f"{vb:.3g} m/s", f"{va:.3g}", f"{100 * (va / vb - 1):+.0f}%")
+    t.add_row(f"open-loop attitude ({b.horizon:g} s)", f"{b.attitude_rms:.3g} deg", f"{a.attitude_rms:.3g}",
+              f"{100 * (a.attitude_rms / b.attitude_rms - 1):+.0f}%" if b.attitude_rms else "-")
+    console.print(t)
+    if res.k_f_scale != 1.0:
+        console.print(f"k_f refitted: {vehicle.k_f:.4g} -> {res.vehicle.k_f:.4g} N/(rad/s)^2 (thrust map scaled alike)")
+    console.print(f"wrote {out} (effects: {', '.join(res.vehicle.effects)})")
+    console.print(f"next: sfdeploy model check {args.log} --vehicle {out}")

@@ -1,0 +1,69 @@
+"""``sfdeploy simulate-log``: a realistic flight log from the simulator, with hidden physical effects."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+from ..errors import InputError
+from ..paths import resolve
+from .common import (add_controller_args, add_effects_arg, add_vehicle_arg, console, controller_from_args,
+                     effects_from_args, print_json, vehicle_from_args)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from ..modelcheck.synth import SYNTH_TRAJECTORIES
+
+    p = sub.add_parser("simulate-log", help="write a realistic simulated flight log with hidden effects",
+                       description="Fly a trajectory in the simulator with hidden physical effects and write a "
+                                   "flight log with sensor noise at a real logger's rate (for tests, teaching and "
+                                   "checking `model check`).")
+    add_vehicle_arg(p, "vehicle model flown (its effects: plus --effects are the hidden truth)")
+    add_effects_arg(p)
+    p.add_argument("--traj", default="agile3d", help=f"trajectory: {', '.join(SYNTH_TRAJECTORIES)} (default agile3d)")
+    p.add_argument("--seconds", type=float, default=30.0, help="length of the log, s (default 30)")
+    p.add_argument("--rate", type=float, default=500.0, help="logging rate, Hz (default 500, the uSD deck's)")
+    p.add_argument("--noise-scale", type=float, default=1.0,
+                   help="multiply every sensor noise level (default 1: a Crazyflie with mocap; 0: noiseless)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the trajectory and the noise")
+    add_controller_args(p)
+    p.set_defaults(controller="baseline")
+    p.add_argument("-o", "--out", required=True, help="the log CSV to write (a YAML sidecar goes beside it)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..modelcheck.synth import SensorNoise, make_synth_trajectory, simulate_logs, write_log
+
+    if args.noise_scale < 0:
+        raise InputError(f"--noise-scale {args.noise_scale}: expected 0 or more")
+    vehicle = vehicle_from_args(args.vehicle)
+    effects = effects_from_args(args.effects, vehicle)
+    traj = make_synth_trajectory(args.traj, args.seconds, seed=args.seed)
+    controller = controller_from_args(args, vehicle)
+    out = Path(args.out)
+    if out.suffix.lower() != ".csv":
+        raise InputError(f"-o {out}: a flight log is a .csv file")
+    with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeRemainingColumn(), console=console, transient=True, disable=args.json) as bar:
+        task = bar.add_task("sim", total=1)
+        log = simulate_logs(vehicle, effects, traj, args.seconds, controller=controller, rate_hz=args.rate,
+                            noise=SensorNoise().scaled(args.noise_scale), seed=args.seed,
+                            meta={"vehicle_file": str(resolve(args.vehicle))},
+                            progress=lambda done, total: bar.update(task, completed=done, total=total))[0]
+    write_log(log, out)
+    result = {"log": str(out), "rows": len(log), "rate_hz": log.meta["rate_hz"], "seconds": args.seconds,
+              "trajectory": args.traj, "controller": controller.name, "hidden_effects": effects,
+              "sensor_noise": log.meta["sensor_noise"]}
+    if args.json:
+        print_json(result)
+        return 0
+    hidden = ", ".join(f"{n}({', '.join(f'{k}={v}' for k, v in p.items())})" if p else n
+                       for n, p in effects.items()) or "none"
+    console.print(f"wrote {out} ({len(log)} rows at {log.meta['rate_hz']:.0f} Hz, {args.seconds:g} s of {args.traj}, "
+                  f"{controller.name})")
+    console.print(f"hidden effects: {hidden}")
+    return 0

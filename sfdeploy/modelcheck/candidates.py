@@ -1,0 +1,517 @@
+"""Candidate missing effects: fit each to the residual on the first part of a log, score it on the rest.
+
+The candidates are the simulator's named effects (:data:`sfdeploy.sim.effects.EFFECTS`),
+evaluated by the same classes through :class:`~sfdeploy.modelcheck.replay.Replay`, so a
+fitted term means exactly what it means in the simulator. Each :class:`FitSpec` says which
+parameters are free and how they are scaled; all fits are bounded nonlinear least squares
+(``scipy.optimize.least_squares``) on block-averaged residuals, each channel weighted by
+its noise level (estimated from block-to-block differences, so a systematic error does not
+inflate it).
+
+For each candidate: the fitted parameters with 1-sigma uncertainty (from the Jacobian at the
+solution), the training residual before and after, an F-test and the changes in AIC/BIC, and
+the held-out error before and after. A candidate is *significant* when its F-test p-value
+is below 0.01 divided by the number of candidates (Bonferroni), its BIC falls, and its
+held-out error falls by more than ln(n) per parameter (in noise units); candidates are ranked
+by that held-out score, so between two terms that explain the same the simpler one wins.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize, stats
+
+from ..errors import InputError
+from ..sim.effects import EFFECTS, Effect, make_effect
+from . import CANDIDATES
+from .replay import CHANNELS, GROUPS, Replay
+
+ALPHA = 0.01
+"""Family-wise significance level of the candidate tests."""
+
+K_F = "k_f"
+"""The base-model thrust coefficient, refitted as a scale on every rotor's thrust."""
+
+
+@dataclass(frozen=True)
+class FitSpec:
+    """How one term is fitted: ``encode`` maps its parameter dict to free variables u (order one),
+    ``decode`` maps u back (keeping the fixed parameters); ``labels``/``units`` name the reported
+    values that ``report`` computes from the parameter dict."""
+
+    name: str
+    labels: tuple[str, ...]
+    units: tuple[str, ...]
+    encode: Callable[[dict], np.ndarray]
+    decode: Callable[[np.ndarray, dict], dict]
+    report: Callable[[dict], np.ndarray]
+    lower: np.ndarray
+    upper: np.ndarray
+    neutral: dict  # parameters under which the term has no effect
+    start_grid: tuple[np.ndarray, ...] = ()  # extra start points (nonlinear terms)
+    needs_motors: bool = False
+    channels: tuple[int, ...] | None = None  # fit on these channels only (default: those it changes)
+
+    @property
+    def size(self) -> int:
+        return len(self.lower)
+
+
+def _keyed(name: str, keys: tuple[tuple[str, int | None], ...], scales: tuple[float, ...],
+           fixed: dict | None = None, neutral: dict | None = None, grid: tuple[np.ndarray, ...] = (),
+           needs_motors: bool = False) -> FitSpec:
+    """A spec whose free variables are parameters (or vector elements) divided by a scale."""
+    params = EFFECTS[name].params
+    scales_a = np.asarray(scales, dtype=float)
+    defaults = {k: (list(p.default) if p.size > 1 else p.default) for k, p in params.items()}
+    base = {**defaults, **(fixed or {})}
+
+    def get(values: dict, key: str, idx: int | None) -> float:
+        v = values.get(key, base[key])
+        return float(v if idx is None else v[idx])
+
+    def encode(values: dict) -> np.ndarray:
+        return np.array([get(values, k, i) for k, i in keys]) / scales_a
+
+    def decode(u: np.ndarray, values: dict) -> dict:
+        out = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in {**base, **values}.items()}
+        for (k, i), x in zip(keys, np.asarray(u) * scales_a):
+            if i is None:
+                out[k] = float(x)
+            else:
+                out[k][i] = float(x)
+        return out
+
+    lower = np.array([params[k].lo for k, _ in keys]) / scales_a
+    upper = np.array([params[k].hi for k, _ in keys]) / scales_a
+    labels = tuple(k if i is None else f"{k}[{i}]" for k, i in keys)
+    units = tuple(params[k].unit for k, _ in keys)
+    return FitSpec(name, labels, units, encode, decode, lambda values: encode(values) * scales_a, lower, upper,
+                   {**base, **(neutral or {})}, tuple(np.asarray(g) / scales_a for g in grid), needs_motors)
+
+
+def _asymmetry_spec(rotor_directions: tuple[int, ...]) -> FitSpec:
+    """motor_asymmetry: per-motor thrust factors 1 + B u, B spanning the patterns that leave a trace.
+
+    Scaling thrust along the spin-direction pattern changes neither the collective thrust nor the
+    roll/pitch torque of an X or + frame, and the yaw moment comes from k_m omega^2 (unscaled),
+    so that pattern is not identifiable and is held at zero.
+    """
+    d = np.asarray(rotor_directions, dtype=float)
+    d = d / np.linalg.norm(d)
+    basis = np.linalg.svd(np.eye(4) - np.outer(d, d))[0][:, :3]  # orthonormal complement of d
+    scale = 0.05
+
+    def encode(values: dict) -> np.ndarray:
+        return basis.T @ (np.asarray(values.get("scale", (1.0,) * 4), dtype=float) - 1.0) / scale
+
+    def decode(u: np.ndarray, values: dict) -> dict:
+        s = np.clip(1.0 + basis @ (np.asarray(u) * scale), 0.5, 1.5)
+        return {**values, "scale": [float(x) for x in s]}
+
+    return FitSpec("motor_asymmetry", tuple(f"scale[{i}]" for i in range(4)), ("",) * 4, encode, decode,
+                   lambda v: np.asarray(v["scale"], dtype=float), np.full(3, -10.0), np.full(3, 10.0),
+                   {"scale": [1.0] * 4})
+
+
+def fit_spec(name: str, rotor_directions: tuple[int, ...] = (-1, 1, -1, 1)) -> FitSpec:
+    """The fit specification of a candidate effect (or of ``k_f``)."""
+    if name == K_F:
+        return FitSpec(K_F, ("k_f scale",), ("",), lambda v: np.array([(v.get("scale", 1.0) - 1.0) / 0.01]),
+                       lambda u, v: {"scale": 1.0 + 0.01 * float(u[0])}, lambda v: np.array([v["scale"]]),
+                       np.array([-50.0]), np.array([100.0]), {"scale": 1.0}, channels=(2,))
+    specs = {
+        "rotor_drag": lambda: _keyed(name, (("k_d", None),), (1e-6,), neutral={"k_d": 0.0}),
+        "induced_inflow": lambda: _keyed(name, (("k_z", None),), (1e-6,), neutral={"k_z": 0.0}),
+        "ground_effect": lambda: _keyed(name, (("rotor_radius", None),), (0.01,), fixed={"ground_z": 0.0},
+                                        neutral={"rotor_radius": 1e-3}, grid=(np.array([0.01]), np.array([0.04]))),
+        "battery_sag": lambda: _keyed(name, (("exponent", None), ("v_nominal", None)), (1.0, 0.1),
+                                      neutral={"exponent": 0.0}),
+        "motor_asymmetry": lambda: _asymmetry_spec(rotor_directions),
+        "latency": lambda: _keyed(name, (("delay", None),), (0.01,), neutral={"delay": 0.0},
+                                  grid=tuple(np.array([d]) for d in (0.01, 0.02, 0.04, 0.06, 0.1)),
+                                  needs_motors=True),
+        "thrust_linear_term": lambda: _keyed(name, (("k_lin", None),), (1e-6,), neutral={"k_lin": 0.0}),
+        "com_offset": lambda: _keyed(name, (("offset", 0), ("offset", 1)), (1e-3, 1e-3),
+                                     neutral={"offset": [0.0, 0.0, 0.0]}),
+        "constant_force": lambda: _keyed(name, (("force", 0), ("force", 1), ("force", 2)), (1e-3,) * 3,
+                                         neutral={"force": [0.0, 0.0, 0.0]}),
+        "linear_drag": lambda: _keyed(name, (("c_xy", None), ("c_z", None)), (1e-2, 1e-2),
+                                      neutral={"c_xy": 0.0, "c_z": 0.0}),
+    }
+    if name not in specs:
+        raise InputError(f"effect {name!r}: not a candidate of the model check "
+                         f"(candidates: {', '.join(CANDIDATES)}, or {K_F})")
+    return specs[name]()
+
+
+def recovery_error(spec: FitSpec, fitted: dict, true: dict) -> float:
+    """How far fitted parameters are from the true ones, as a fraction, on what the data can identify.
+
+    The identifiable variables (``spec.encode``: e.g. com_offset x and y, the three observable
+    motor_asymmetry patterns) are grouped by parameter name; for each parameter with a nonzero true
+    value, |fitted - true| / |true| (vector norms); for a parameter that is truly zero, its fitted
+    size relative to the whole true vector. The result is the worst of these.
+    """
+    uf, ut = spec.encode(fitted), spec.encode(true)
+    if spec.name == "motor_asymmetry":  # encode measures scale - 1
+        names = ["scale"] * len(uf)
+    else:
+        names = [label.split("[")[0] for label in spec.labels]
+    total = float(np.linalg.norm(ut))
+    worst = 0.0
+    for name in dict.fromkeys(names):
+        idx = [i for i, n in enumerate(names) if n == name]
+        size = float(np.linalg.norm(ut[idx]))
+        err = float(np.linalg.norm(uf[idx] - ut[idx]))
+        worst = max(worst, err / (size if size > 0 else max(total, 1e-300)))
+    return worst
+
+
+# ---------------------------------------------------------------------------
+# the fitting problem
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class Split:
+    """Block indices of the training (first part) and held-out (last part) data."""
+
+    train: np.ndarray
+    val: np.ndarray
+
+    @staticmethod
+    def of(replay: Replay, train_fraction: float) -> "Split":
+        if not 0.2 <= train_fraction <= 0.9:
+            raise InputError(f"--train-fraction {train_fraction}: expected 0.2..0.9")
+        n = len(replay._block_index)
+        k = int(round(n * train_fraction))
+        return Split(np.arange(k), np.arange(k, n))
+
+
+def noise_levels(residual_blocks: np.ndarray) -> np.ndarray:
+    """(6,) robust per-channel noise of block residuals: MAD of successive differences / sqrt 2."""
+    d = np.diff(residual_blocks, axis=0)
+    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0) * 1.4826 / np.sqrt(2)
+    floor = 1e-9 * np.array([1, 1, 1, 1e-2, 1e-2, 1e-2])
+    return np.maximum(mad, floor)
+
+
+@dataclass
+class Term:
+    """A term of the model being fitted: its spec and current parameter values."""
+
+    spec: FitSpec
+    values: dict
+    free: bool = True
+
+
+class Problem:
+    """The model (base effects + terms) evaluated on a replay: block-averaged wrench and residuals."""
+
+    def __init__(self, replay: Replay, split: Split, sigma: np.ndarray, base_effects: dict[str, dict],
+                 k_f_scale: float = 1.0):
+        self.replay = replay
+        self.split = split
+        self.sigma = sigma
+        self.base_effects = dict(base_effects)
+        self.k_f_scale = k_f_scale
+        self.measured = replay.blocks(replay.measured)
+
+    def predict(self, terms: list[Term]) -> np.ndarray:
+        """(n_blocks, 6) predicted wrench with the base effects and ``terms``."""
+        effects = dict(self.base_effects)
+        k_f_scale = self.k_f_scale
+        for term in terms:
+            if term.spec.name == K_F:
+                k_f_scale = term.values["scale"]
+            else:
+                effects[term.spec.name] = term.values
+        built: list[Effect] = [make_effect(n, p) for n, p in effects.items()]
+        return self.replay.blocks(self.replay.wrench(built, k_f_scale))
+
+
+@dataclass
+class FitResult:
+    """One fitted term (or joint fit): parameters, uncertainty, statistics, held-out errors."""
+
+    name: str
+    params: dict  # effect name -> full parameter dict (K_F: {"scale": s})
+    values: dict  # label -> (value, sigma, unit)
+    n_params: int
+    n_train: int
+    n_val: int  # held-out values (blocks x 6 channels)
+    rss_before: float
+    rss_after: float
+    f_stat: float
+    p_value: float
+    d_aic: float
+    d_bic: float
+    val_sse_before: float
+    val_sse_after: float
+    group_rms_before: dict  # group -> held-out RMS in physical units
+    group_rms_after: dict
+    channels: tuple[int, ...]
+    contribution: np.ndarray  # (n_blocks, 6) change of the predicted wrench
+    group_gain: dict  # group -> held-out sum of squares removed, in noise units
+    significant: bool = False
+    summary: str = ""
+    regime: str = ""
+    note: str = ""
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def val_reduction(self) -> float:
+        """Held-out weighted error removed, in noise units (sum of squares)."""
+        return self.val_sse_before - self.val_sse_after
+
+    @property
+    def score(self) -> float:
+        """Held-out error removed less a BIC-like price of ln(n) per parameter (n held-out values over
+        all six channels): the ranking key, so a term with more parameters must explain more."""
+        return self.val_reduction - self.n_params * np.log(max(self.n_val, 2))
+
+    @property
+    def main_group(self) -> str:
+        """The residual group where this term removes the most held-out error (in noise units)."""
+        mine = [g for g, ch in GROUPS.items() if set(ch) & set(self.channels)] or list(GROUPS)
+        return max(mine, key=lambda g: self.group_gain[g])
+
+    def reduction(self, group: str | None = None) -> float:
+        """Fraction of the held-out RMS error of ``group`` (default: the main group) removed."""
+        g = group or self.main_group
+        before = self.group_rms_before[g]
+        return 0.0 if before == 0 else 1.0 - self.group_rms_after[g] / before
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name, "params": self.params,
+            "fitted": {k: {"value": v, "sigma": s, "unit": u} for k, (v, s, u) in self.values.items()},
+            "n_params": self.n_params, "n_train": self.n_train, "rss_train_before": self.rss_before,
+            "rss_train_after": self.rss_after, "f_stat": self.f_stat, "p_value": self.p_value,
+            "delta_aic": self.d_aic, "delta_bic": self.d_bic, "heldout_sse_before": self.val_sse_before,
+            "heldout_sse_after": self.val_sse_after, "heldout_rms_before": self.group_rms_before,
+            "heldout_rms_after": self.group_rms_after, "main_group": self.main_group,
+            "heldout_reduction": self.reduction(), "heldout_score": self.score, "significant": self.significant, "summary": self.summary,
+            "regime": self.regime, "note": self.note, **self.extra,
+        }
+
+
+def _group_gain(before: np.ndarray, after: np.ndarray, sigma: np.ndarray) -> dict[str, float]:
+    """Per group, the sum of squares (in noise units) removed from ``before`` to ``after`` (n, 6)."""
+    b, a = (before / sigma) ** 2, (after / sigma) ** 2
+    return {g: float(b[:, list(ch)].sum() - a[:, list(ch)].sum()) for g, ch in GROUPS.items()}
+
+
+def group_rms(residual: np.ndarray) -> dict[str, float]:
+    """RMS per residual group of (n, 6) residuals, physical units (N or N m, norm over the group's axes)."""
+    return {g: float(np.sqrt((residual[:, list(ch)] ** 2).sum(-1).mean())) if len(residual) else 0.0
+            for g, ch in GROUPS.items()}
+
+
+def fit_terms(problem: Problem, terms: list[Term], name: str | None = None, n_tests: int = 1) -> FitResult:
+    """Fit the free terms jointly on the training blocks; statistics against the model without them."""
+    free = [t for t in terms if t.free]
+    sizes = [t.spec.size for t in free]
+    tr, va = problem.split.train, problem.split.val
+    base_pred = problem.predict([t for t in terms if not t.free])
+    channels = _channels(problem, terms, base_pred)
+    ch = list(channels)
+    w = 1.0 / problem.sigma[ch]
+
+    def unpack(u: np.ndarray) -> list[Term]:
+        out, i = [], 0
+        for t in terms:
+            if t.free:
+                out.append(Term(t.spec, t.spec.decode(u[i:i + t.spec.size], t.values)))
+                i += t.spec.size
+            else:
+                out.append(t)
+        return out
+
+    def residual(u: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        pred = problem.predict(unpack(u))
+        return ((problem.measured[idx][:, ch] - pred[idx][:, ch]) * w).ravel()
+
+    lower = np.concatenate([t.spec.lower for t in free])
+    upper = np.concatenate([t.spec.upper for t in free])
+    u0 = np.clip(np.concatenate([t.spec.encode(t.values) for t in free]), lower, upper)
+    starts = [u0]
+    if len(free) == 1:
+        starts += [np.clip(g, lower, upper) for g in free[0].spec.start_grid]
+    starts = [_gauss_newton_step(residual, s, tr, lower, upper) for s in starts]
+    costs = [float((residual(s, tr) ** 2).sum()) for s in starts]
+    u_start = starts[int(np.argmin(costs))]
+    sol = optimize.least_squares(residual, u_start, bounds=(lower, upper), args=(tr,), x_scale=1.0,
+                                 diff_step=1e-4, max_nfev=60 * (len(u0) + 1))
+    u = sol.x
+    fitted = unpack(u)
+    pred = problem.predict(fitted)
+    r_before = ((problem.measured - base_pred)[:, ch] * w)
+    r_after = ((problem.measured - pred)[:, ch] * w)
+    n = len(tr) * len(ch)
+    p = int(u.size)
+    rss0 = float((r_before[tr] ** 2).sum())
+    rss1 = float((r_after[tr] ** 2).sum())
+    dof = max(n - p, 1)
+    f_stat = max(rss0 - rss1, 0.0) / p / max(rss1 / dof, 1e-300)
+    p_value = float(stats.f.sf(f_stat, p, dof))
+    d_aic = n * np.log(max(rss1, 1e-300) / max(rss0, 1e-300)) + 2 * p
+    d_bic = n * np.log(max(rss1, 1e-300) / max(rss0, 1e-300)) + p * np.log(n)
+    # uncertainty: covariance of u from the Jacobian at the solution, propagated to the reported values
+    J = sol.jac
+    cov_u = np.linalg.pinv(J.T @ J) * rss1 / dof
+    values = _reported(fitted, free, u, cov_u)
+    val_before = float((r_before[va] ** 2).sum())
+    val_after = float((r_after[va] ** 2).sum())
+    params = {t.spec.name: t.values for t in fitted if t.free}
+    res = FitResult(
+        name=name or "+".join(t.spec.name for t in free), params=params, values=values, n_params=p, n_train=n,
+        n_val=len(va) * len(CHANNELS),
+        rss_before=rss0, rss_after=rss1, f_stat=float(f_stat), p_value=p_value, d_aic=float(d_aic),
+        d_bic=float(d_bic), val_sse_before=val_before, val_sse_after=val_after,
+        group_rms_before=group_rms((problem.measured - base_pred)[va]),
+        group_rms_after=group_rms((problem.measured - pred)[va]), channels=channels,
+        contribution=pred - base_pred,
+        group_gain=_group_gain((problem.measured - base_pred)[va], (problem.measured - pred)[va], problem.sigma))
+    res.significant = bool(p_value < ALPHA / max(n_tests, 1) and d_bic < 0 and res.score > 0)
+    if len(free) == 1 and free[0].spec.name in EFFECTS:
+        cls = EFFECTS[free[0].spec.name]
+        res.summary, res.regime = cls.summary, cls.regime
+    return res
+
+
+def _channels(problem: Problem, terms: list[Term], base_pred: np.ndarray) -> tuple[int, ...]:
+    """The channels the free terms are fitted on: each term's own (``FitSpec.channels``) or those its
+    parameters change (probed with a unit step of every free variable)."""
+    out: set[int] = set()
+    for i, t in enumerate(terms):
+        if not t.free:
+            continue
+        if t.spec.channels is not None:
+            out.update(t.spec.channels)
+            continue
+        u = t.spec.encode(t.values)
+        step = np.where(u + 1.0 <= t.spec.upper, 1.0, -1.0)
+        stepped = Term(t.spec, t.spec.decode(u + step, t.values))
+        probe = [stepped if j == i else other for j, other in enumerate(terms) if j == i or not other.free]
+        changed = np.abs(problem.predict(probe) - base_pred).max(axis=0) > 1e-3 * problem.sigma
+        out.update(int(c) for c in np.flatnonzero(changed))
+    return tuple(sorted(out)) or tuple(range(len(CHANNELS)))
+
+
+def _gauss_newton_step(residual: Callable, u: np.ndarray, idx: np.ndarray, lower: np.ndarray,
+                       upper: np.ndarray, h: float = 1e-3) -> np.ndarray:
+    """One unconstrained Gauss-Newton step from u (exact for a term linear in its parameters), then
+    kept strictly inside the bounds, where the bounded solver starts best."""
+    r0 = residual(u, idx)
+    J = np.empty((r0.size, u.size))
+    for j in range(u.size):
+        step = h if u[j] + h <= upper[j] else -h
+        du = np.zeros_like(u)
+        du[j] = step
+        J[:, j] = (residual(u + du, idx) - r0) / step
+    delta = np.linalg.lstsq(J, -r0, rcond=None)[0]
+    margin = 1e-6 * (upper - lower)
+    return np.clip(u + delta, lower + margin, upper - margin)
+
+
+def _reported(fitted: list[Term], free: list[Term], u: np.ndarray, cov_u: np.ndarray) -> dict:
+    """label -> (value, sigma, unit), sigma by the delta method through each spec's report()."""
+    out = {}
+    i = 0
+    fitted_free = [f for f in fitted if f.free]
+    for t, f in zip(free, fitted_free):
+        k = t.spec.size
+        ui = u[i:i + k]
+        cov = cov_u[i:i + k, i:i + k]
+        v0 = t.spec.report(f.values)
+        jac = np.zeros((len(v0), k))
+        for j in range(k):
+            h = 1e-4 * max(1.0, abs(ui[j]))
+            up = ui.copy()
+            up[j] += h
+            jac[:, j] = (t.spec.report(t.spec.decode(up, t.values)) - v0) / h
+        sig = np.sqrt(np.maximum(np.diag(jac @ cov @ jac.T), 0.0))
+        prefix = "" if len(free) == 1 else f"{t.spec.name}."
+        for label, unit, val, s in zip(t.spec.labels, t.spec.units, v0, sig):
+            out[prefix + label] = (float(val), float(s), unit)
+        i += k
+    return out
+
+
+# ---------------------------------------------------------------------------
+# ranking
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class Ranking:
+    """Every candidate's fit, best first, and the ones that could not be tried (with the reason)."""
+
+    results: list[FitResult]
+    skipped: dict[str, str]
+
+    @property
+    def significant(self) -> list[FitResult]:
+        return [r for r in self.results if r.significant]
+
+    @property
+    def top(self) -> FitResult | None:
+        sig = self.significant
+        return sig[0] if sig else None
+
+    def rivals(self, result: FitResult, within: float = 0.02) -> list[FitResult]:
+        """Other significant candidates whose held-out score is within ``within`` (a fraction) of
+        ``result``'s: this log cannot tell them apart well."""
+        return [r for r in self.significant if r is not result and r.score >= (1 - within) * result.score]
+
+    def best_for(self, group: str) -> FitResult | None:
+        """The significant candidate that removes the most held-out error of ``group``."""
+        def gain(r: FitResult) -> float:
+            return r.group_gain[group] - r.n_params * np.log(max(r.n_val, 2))
+
+        sig = [r for r in self.significant if gain(r) > 0]
+        return max(sig, key=gain) if sig else None
+
+
+def start_values(spec: FitSpec, replay: Replay) -> dict:
+    """Where a candidate's fit starts: its neutral parameters (battery_sag: exponent 1 about the median
+    measured voltage, where the neutral exponent 0 leaves v_nominal undetermined)."""
+    values = dict(spec.neutral)
+    if spec.name == "battery_sag":
+        values.update(exponent=1.0, v_nominal=float(np.median(replay.vbat.numpy())))
+    return values
+
+
+def rank_candidates(problem: Problem, candidates: tuple[str, ...] = CANDIDATES,
+                    progress: Callable[[str], None] | None = None) -> Ranking:
+    """Fit every candidate alone (not already in the model) and rank by held-out error removed."""
+    replay = problem.replay
+    skipped: dict[str, str] = {}
+    todo = []
+    for name in candidates:
+        if name in problem.base_effects:
+            skipped[name] = "already in the model"
+            continue
+        spec = fit_spec(name, replay.vehicle.rotor_directions)
+        if spec.needs_motors and replay.inputs != "motors":
+            skipped[name] = "rotor speeds are measured (a command delay does not change them)"
+            continue
+        if name == "battery_sag" and replay.vehicle.thrust_map.depends_on_voltage:
+            skipped[name] = "the thrust map already takes the battery voltage (the rotor speeds show its sag)"
+            continue
+        if name == "battery_sag" and replay.vbat is None:
+            skipped[name] = "no battery voltage in the log"
+            continue
+        todo.append(spec)
+    results = []
+    for spec in todo:
+        if progress is not None:
+            progress(spec.name)
+        results.append(fit_terms(problem, [Term(spec, start_values(spec, replay))], n_tests=len(todo)))
+    results.sort(key=lambda r: (not r.significant, -r.score))
+    return Ranking(results, skipped)

@@ -1,0 +1,207 @@
+"""``model add EFFECT``: refit the model with an effect added and write the new vehicle file.
+
+The effect is fitted on the first part of the log, alone and jointly with the parameters
+already fitted (the thrust coefficient k_f and the effects already in the vehicle file);
+the variant with the lowest held-out error wins, a more complex one only if it is at least
+1 % better. The new vehicle file carries the effect in its ``effects:`` mapping, so the
+simulator, training and ``fly`` use it, and records provenance (log, date, method, held-out
+error before and after) for every value it changed.
+"""
+
+from __future__ import annotations
+
+import datetime
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..sim.effects import EFFECTS
+from ..vehicle import ThrustMap, VehicleModel
+from .candidates import CANDIDATES, K_F, FitResult, Term, fit_spec, fit_terms, group_rms, start_values
+from .check import Context, Options, prepare, single_thread
+from .replay import GROUPS, OpenLoop, open_loop
+
+PARSIMONY = 0.01
+"""A joint fit must lower the held-out error by this fraction over the simpler one to be chosen."""
+
+
+@dataclass
+class Variant:
+    """One way of fitting: the result, and its held-out error over all channels (noise units)."""
+
+    label: str
+    fit: FitResult
+    heldout_sse: float
+
+
+@dataclass
+class AddResult:
+    """The chosen fit, the alternatives, the errors before and after, and the new vehicle."""
+
+    effect: str
+    chosen: Variant
+    variants: list[Variant]
+    vehicle: VehicleModel
+    heldout_before: dict  # group -> RMS (N or N m)
+    heldout_after: dict
+    open_loop_before: OpenLoop
+    open_loop_after: OpenLoop
+    context: Context
+    k_f_scale: float
+    residual_before: np.ndarray  # (n_blocks, 6)
+    residual_after: np.ndarray
+
+    def reduction(self, group: str) -> float:
+        b = self.heldout_before[group]
+        return 0.0 if b == 0 else 1.0 - self.heldout_after[group] / b
+
+    def to_dict(self) -> dict:
+        ol_b, ol_a = self.open_loop_before.to_dict(), self.open_loop_after.to_dict()
+        return {
+            "effect": self.effect, "chosen": self.chosen.label,
+            "variants": [{"label": v.label, "heldout_sse": v.heldout_sse, **v.fit.to_dict()} for v in self.variants],
+            "params": self.vehicle.effects.get(self.effect), "effects": self.vehicle.effects,
+            "k_f": self.vehicle.k_f, "k_f_scale": self.k_f_scale,
+            "heldout_rms_before": self.heldout_before, "heldout_rms_after": self.heldout_after,
+            "heldout_reduction": {g: self.reduction(g) for g in GROUPS},
+            "open_loop_before": ol_b, "open_loop_after": ol_a,
+        }
+
+
+def _heldout_sse(ctx: Context, fit: FitResult, base: np.ndarray) -> float:
+    """Held-out sum of squares over all channels, noise units, of the model with ``fit`` applied."""
+    va = ctx.split.val
+    r = (ctx.problem.measured - base - fit.contribution)[va] / ctx.sigma
+    return float((r ** 2).sum())
+
+
+def add_effect(log, vehicle: VehicleModel, effect: str, options: Options = Options(), joint: str = "auto",
+               source: str | None = None) -> AddResult:
+    """Fit ``effect`` to ``log`` on top of ``vehicle`` and build the vehicle with it.
+
+    joint: ``auto`` (choose by held-out error), ``none`` (the effect alone) or ``all`` (jointly with
+    k_f and the effects already in the file).
+    """
+    with single_thread():
+        return _add_effect(log, vehicle, effect, options, joint, source)
+
+
+def _add_effect(log, vehicle: VehicleModel, effect: str, options: Options, joint: str, source: str | None
+                ) -> AddResult:
+    if effect not in CANDIDATES:
+        raise InputError(f"effect {effect!r}: not one the model check can fit "
+                         f"(known: {', '.join(CANDIDATES)})")
+    if joint not in ("auto", "none", "all"):
+        raise InputError(f"--joint {joint!r}: expected auto, none or all")
+    base_effects = {k: v for k, v in vehicle.effects.items() if k != effect}
+    work = vehicle.with_changes(effects=base_effects)
+    ctx = prepare(log, work, options)
+    spec = fit_spec(effect, vehicle.rotor_directions)
+    if spec.needs_motors and ctx.replay.inputs != "motors":
+        raise InputError(f"{effect}: the log's rotor speeds are measured, so a command delay does not change them; "
+                         "use --inputs motors to fit it from the motor commands")
+    start = dict(vehicle.effects[effect]) if effect in vehicle.effects else start_values(spec, ctx.replay)
+    new = Term(spec, start)
+    k_f = Term(fit_spec(K_F), {"scale": 1.0})
+    refit_existing = [Term(fit_spec(n, vehicle.rotor_directions), dict(p)) for n, p in base_effects.items()
+                      if n in CANDIDATES and not fit_spec(n).needs_motors]
+    plans = [("alone", [new])]
+    if joint != "none":
+        plans.append(("with k_f", [new, k_f]))
+        if refit_existing:
+            plans.append(("with k_f and " + ", ".join(t.spec.name for t in refit_existing),
+                          [new, k_f, *refit_existing]))
+    if joint == "all":
+        plans = plans[-1:]
+    problem = ctx.problem
+    # the terms refitted jointly leave the base model; fixed ones stay in it
+    variants = []
+    for label, terms in plans:
+        refitted = {t.spec.name for t in terms}
+        problem.base_effects = {n: p for n, p in base_effects.items() if n not in refitted}
+        base = problem.predict([])
+        fit = fit_terms(problem, terms, name=effect)
+        variants.append(Variant(label, fit, _heldout_sse(ctx, fit, base)))
+    chosen = variants[0]
+    for v in variants[1:]:
+        if v.heldout_sse < chosen.heldout_sse * (1 - PARSIMONY):
+            chosen = v
+    # errors before (the file as it was) and after (the chosen fit on top of it)
+    problem.base_effects = dict(base_effects)
+    pred_before = problem.predict([])
+    after_effects = {**base_effects, **{n: p for n, p in chosen.fit.params.items() if n != K_F}}
+    scale = chosen.fit.params.get(K_F, {"scale": 1.0})["scale"]
+    problem.base_effects, problem.k_f_scale = after_effects, scale
+    pred_after = problem.predict([])
+    problem.base_effects, problem.k_f_scale = dict(base_effects), 1.0
+    va = ctx.split.val
+    before = group_rms((problem.measured - pred_before)[va])
+    after = group_rms((problem.measured - pred_after)[va])
+    new_vehicle = _new_vehicle(vehicle, effect, after_effects, scale, chosen, before, after, ctx,
+                               source or ctx.meas.name)
+    held = ctx.replay.t.numpy() >= float(ctx.replay.block_times[va[0]]) if len(va) else None
+    ol_before = open_loop(ctx.replay, _build(base_effects), horizon=options.horizon, every=options.every, sel=held)
+    ol_after = open_loop(ctx.replay, _build(after_effects), k_f_scale=scale, horizon=options.horizon,
+                         every=options.every, sel=held)
+    return AddResult(effect, chosen, variants, new_vehicle, before, after, ol_before, ol_after, ctx, scale,
+                     problem.measured - pred_before, problem.measured - pred_after)
+
+
+def _build(effects: dict) -> list:
+    from ..sim.effects import make_effect
+
+    return [make_effect(n, p) for n, p in effects.items()]
+
+
+def battery_voltage_model(ctx: Context) -> dict:
+    """v_full, drain (V/s) and load_drop (V) of the simulator's battery_sag voltage model, by least squares
+    on the measured voltage in flight: vbat = v_full - drain t - load_drop load (load = thrust / full)."""
+    r = ctx.replay
+    if r.vbat is None:
+        return {}
+    mask = r.mask
+    load = r.collective_thrust / (4 * r.vehicle.motor_thrust_max())
+    A = np.stack((np.ones(mask.sum()), -r.t.numpy()[mask], -load[mask]), axis=-1)
+    coef, *_ = np.linalg.lstsq(A, r.vbat.numpy()[mask], rcond=None)
+    params = EFFECTS["battery_sag"].params
+    out = {}
+    for key, value in zip(("v_full", "drain", "load_drop"), coef):
+        out[key] = float(np.clip(value, params[key].lo, params[key].hi))
+    return out
+
+
+def _new_vehicle(vehicle: VehicleModel, effect: str, effects: dict, scale: float, chosen: Variant,
+                 before: dict, after: dict, ctx: Context, source: str) -> VehicleModel:
+    fit = chosen.fit
+    params = dict(effects[effect])
+    if effect == "battery_sag":
+        params.update(battery_voltage_model(ctx))
+        effects = {**effects, effect: params}
+    group = fit.main_group
+    today = datetime.date.today().isoformat()
+    red = 0.0 if before[group] == 0 else 1.0 - after[group] / before[group]
+    method = (f"sfdeploy model add {effect} ({chosen.label}): least squares on the force/torque residual of "
+              f"the first {100 * ctx.options.train_fraction:.0f}% of the log; held-out {group} error "
+              f"{before[group]:.3g} -> {after[group]:.3g} ({100 * red:.0f}% lower)")
+    provenance = dict(vehicle.provenance)
+    provenance[f"effects.{effect}"] = {"source": source, "date": today, "method": method}
+    changes: dict = {"effects": effects, "provenance": provenance}
+    for name in fit.params:
+        if name not in (effect, K_F):
+            provenance[f"effects.{name}"] = {"source": source, "date": today, "method": f"refitted jointly: {method}"}
+    if K_F in fit.params:
+        changes["k_f"] = vehicle.k_f * scale
+        changes["thrust_map"] = _scaled_map(vehicle.thrust_map, scale)
+        provenance["k_f"] = {"source": source, "date": today,
+                             "method": f"refitted jointly (x{scale:.4f}, thrust map scaled alike): {method}"}
+    return vehicle.with_changes(**changes)
+
+
+def _scaled_map(tm: ThrustMap, scale: float) -> ThrustMap:
+    """The thrust map with every thrust multiplied by ``scale`` (a simpleflight map follows k_f itself)."""
+    if tm.kind == "simpleflight":
+        return tm
+    return ThrustMap(tm.kind, tuple(c * scale for c in tm.coeffs))
+

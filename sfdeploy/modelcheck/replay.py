@@ -1,0 +1,449 @@
+"""Replay a flight log's measured inputs through the vehicle model and compare with what was measured.
+
+Inputs replayed: the measured rotor speeds (``rpm1..rpm4``), or the motor commands
+(``m1..m4``, with ``vbat``) through the vehicle's thrust map and first-order motor
+lag exactly as the simulator runs them. Outputs compared, per time sample:
+- the body force (N, FLU): measured as mass x the accelerometer's specific force
+  ``ax..az``, or, without an accelerometer, as m R^T (dv/dt - g) from the velocity;
+- the body torque (N m, FLU): measured as J dw/dt + w x J w from the gyro.
+
+The model's force and torque come from the rotors (f_i = k_f omega_i^2, roll/pitch
+moments from the rotor positions, yaw from k_m omega_i^2) plus the physical effects
+of :mod:`sfdeploy.sim.effects`, evaluated by the same classes the simulator uses
+(batch dimension = time samples). Derivatives are backward differences, so the
+one-step comparison matches the simulator's semi-implicit Euler step exactly; the
+noise is then averaged over short blocks (:meth:`Replay.blocks`).
+
+The open-loop prediction (:func:`open_loop`) starts from the measured state at many
+points along the log and integrates the model for a short horizon with the measured
+inputs: velocity with the measured attitude (the force model alone) and attitude
+from the torque model (the torque model alone).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from scipy.signal import lfilter
+
+from ..errors import InputError
+from ..frames import quat_integrate, quat_mul, quat_conj, quat_rotate, quat_rotate_inverse
+from ..logs.flight_log import FlightLog
+from ..sim.effects import BatterySag, Effect, EffectInputs, Latency, apply_effects
+from ..units import GRAVITY, rpm_to_rad_s
+from ..vehicle import VehicleModel
+
+CHANNELS = ("fx", "fy", "fz", "tx", "ty", "tz")
+CHANNEL_UNITS = ("N", "N", "N", "N m", "N m", "N m")
+GROUPS: dict[str, tuple[int, ...]] = {
+    "horizontal force": (0, 1),
+    "vertical force": (2,),
+    "roll/pitch torque": (3, 4),
+    "yaw torque": (5,),
+}
+INPUT_KINDS = ("auto", "rpm", "motors")
+_DT = torch.float64
+
+
+@dataclass
+class Measured:
+    """What a log says, as float64 arrays over N samples (SI, world ENU, body FLU).
+
+    rotor_speed (N, 4) rad/s and motors (N, 4) command fractions are None when not
+    logged; vbat is None without a ``vbat`` column. force, torque: (N, 3) measured body
+    force (N) and torque (N m); ``valid`` marks samples where every used value is finite.
+    """
+
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    q: np.ndarray
+    w: np.ndarray
+    rotor_speed: np.ndarray | None
+    motors: np.ndarray | None
+    vbat: np.ndarray | None
+    force: np.ndarray
+    torque: np.ndarray
+    force_source: str
+    valid: np.ndarray
+    name: str = "log"
+    meta: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)  # what was repaired or left out, for the report
+
+    @property
+    def dt(self) -> float:
+        """Median sample interval, s."""
+        return float(np.median(np.diff(self.t)))
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+
+def _columns(log: FlightLog, names: tuple[str, ...]) -> np.ndarray | None:
+    if not all(n in log for n in names):
+        return None
+    return log.stack(*names).astype(np.float64)
+
+
+def _backward_diff(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(x_k - x_{k-1}) / (t_k - t_{k-1}); the first row is NaN."""
+    out = np.full_like(x, np.nan)
+    dt = np.diff(t)
+    good = dt > 0
+    out[1:][good] = (np.diff(x, axis=0)[good]) / dt[good, None]
+    return out
+
+
+def measured_from_log(log: FlightLog, vehicle: VehicleModel, name: str | None = None) -> Measured:
+    """The measured signals of a flight log (our CSV or a converted uSD log) for ``vehicle``.
+
+    Motor columns are reordered to the vehicle's rotor order when the log says where its motors sit
+    (``meta['rotor_angles_deg']``, as uSD logs in the firmware's M1..M4 order do). A rotor-speed
+    sensor that reads implausibly low for a tenth of the flight is treated as failed and replaced by
+    the speed its motor command gives through the command -> speed map of the other motors.
+    """
+    name = name or (log.path.name if log.path else "log")
+    if len(log) < 20:
+        raise InputError(f"flight log {name}: only {len(log)} samples (need at least 20)")
+    notes: list[str] = []
+    t = log["t"].astype(np.float64)
+    if np.any(np.diff(t) <= 0):
+        raise InputError(f"flight log {name}: time stamps do not increase")
+    p = log.stack("x", "y", "z").astype(np.float64)
+    v = log.stack("vx", "vy", "vz").astype(np.float64)
+    q = log.stack("qw", "qx", "qy", "qz").astype(np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w = log.stack("wx", "wy", "wz").astype(np.float64)
+    order = _motor_order(log.meta, vehicle, name)
+    if order != [0, 1, 2, 3]:
+        notes.append(f"motor columns reordered to the vehicle's rotors: log motor {', '.join(str(i + 1) for i in order)}")
+    rpm = _columns(log, ("rpm1", "rpm2", "rpm3", "rpm4"))
+    motors = _columns(log, ("m1", "m2", "m3", "m4"))
+    rpm = None if rpm is None else rpm[:, order]
+    motors = None if motors is None else motors[:, order]
+    vbat = log["vbat"].astype(np.float64) if "vbat" in log else None
+    acc = _columns(log, ("ax", "ay", "az"))
+    if rpm is None and motors is None:
+        raise InputError(f"flight log {name}: no rotor speeds (rpm1..rpm4) and no motor commands "
+                         "(m1..m4): nothing to replay through the model")
+    if rpm is not None and motors is not None:
+        rpm = _repair_rpm(rpm, motors, t, vehicle, notes)
+    if acc is not None:
+        specific = acc
+        source = "accelerometer"
+    else:
+        accel = _backward_diff(v, t)
+        g = np.array([0.0, 0.0, -GRAVITY])
+        specific = quat_rotate_inverse(torch.as_tensor(q), torch.as_tensor(accel - g)).numpy()
+        source = "differentiated velocity"
+    J = np.asarray(vehicle.inertia, dtype=np.float64)
+    w_dot = _backward_diff(w, t)
+    torque = w_dot @ J.T + np.cross(w, w @ J.T)
+    force = vehicle.mass * specific
+    used = [t[:, None], p, v, q, w, force, torque]
+    used += [x for x in (rpm, motors) if x is not None]
+    if vbat is not None:
+        used.append(vbat[:, None])
+    valid = np.all(np.isfinite(np.concatenate(used, axis=-1)), axis=-1)
+    gaps = np.concatenate(([False], np.diff(t) > 3 * np.median(np.diff(t))))
+    if gaps.any():
+        notes.append(f"{int(gaps.sum())} gaps in the time stamps (over 3 sample intervals) left out")
+    valid &= ~gaps
+    if np.count_nonzero(valid) < 20:
+        raise InputError(f"flight log {name}: fewer than 20 samples with every value present")
+    return Measured(t=t, p=p, v=v, q=q, w=w, rotor_speed=None if rpm is None else rpm_to_rad_s(rpm),
+                    motors=motors, vbat=vbat, force=force, torque=torque, force_source=source, valid=valid,
+                    name=name, meta=dict(log.meta), notes=notes)
+
+
+def _motor_order(meta: dict, vehicle: VehicleModel, name: str) -> list[int]:
+    """For each vehicle rotor, the log motor at the same angle (identity if the log does not say)."""
+    angles = meta.get("rotor_angles_deg")
+    if angles is None:
+        return [0, 1, 2, 3]
+    order = []
+    for a in vehicle.rotor_angles_deg:
+        match = [i for i, b in enumerate(angles) if abs((a - b + 180.0) % 360.0 - 180.0) < 1.0]
+        if len(match) != 1:
+            raise InputError(f"flight log {name}: its motors sit at {list(angles)} deg, the vehicle's rotors at "
+                             f"{list(vehicle.rotor_angles_deg)} deg: no one-to-one match")
+        order.append(match[0])
+    dirs = meta.get("rotor_directions")
+    if dirs is not None and [dirs[i] for i in order] != list(vehicle.rotor_directions):
+        raise InputError(f"flight log {name}: its motors spin {list(dirs)}, the vehicle's rotors at the same "
+                         f"angles spin {list(vehicle.rotor_directions)}")
+    return order
+
+
+def _repair_rpm(rpm: np.ndarray, motors: np.ndarray, t: np.ndarray, vehicle: VehicleModel,
+                notes: list[str]) -> np.ndarray:
+    """Replace failed rotor-speed channels by command -> speed estimates fitted on the healthy ones."""
+    dt = float(np.median(np.diff(t)))
+    a = min(1.0, dt / vehicle.motor_time_constant)
+    lagged, _ = lfilter([a], [1.0, -(1.0 - a)], motors, axis=0, zi=(1.0 - a) * motors[:1])
+    running = np.median(rpm, axis=1) > 1000.0  # samples where the rotors turn
+    if np.count_nonzero(running) < 20:
+        return rpm
+    ref = np.median(rpm[running], axis=1)
+    low = np.mean(rpm[running] < 0.7 * ref[:, None], axis=0)  # per motor, fraction of implausible readings
+    failed = [i for i in range(4) if low[i] > 0.1]
+    healthy = [i for i in range(4) if i not in failed]
+    if not failed or len(healthy) < 2:
+        return rpm
+    x = lagged[running][:, healthy].ravel()
+    y = rpm[running][:, healthy].ravel()
+    coef = np.polyfit(x, y, 2)
+    fit_rms = float(np.sqrt(np.mean((np.polyval(coef, x) - y) ** 2)))
+    rpm = rpm.copy()
+    for i in failed:
+        rpm[:, i] = np.polyval(coef, lagged[:, i])
+        notes.append(f"rotor {i + 1} speed sensor reads implausibly low in {100 * low[i]:.0f}% of the flight: "
+                     f"replaced by its command through the other rotors' command -> speed map "
+                     f"(RMS {fit_rms:.0f} rpm)")
+    return rpm
+
+
+def motor_response(command: np.ndarray, t: np.ndarray, vehicle: VehicleModel, vbat: np.ndarray | None,
+                   delay: float = 0.0) -> np.ndarray:
+    """Rotor speeds (N, 4) rad/s the simulator's motor model makes of logged motor commands (N, 4).
+
+    The steady-state speed is sqrt(thrust_map(command, vbat) / k_f); the rotor follows it
+    with the first-order lag of the vehicle (separate spin-up/down constants if given),
+    one update per sample as the simulator's rate-controller tick does. ``delay`` s shifts the
+    commands later (the ``latency`` effect), by linear interpolation in time.
+    """
+    if delay > 0:
+        shifted = np.empty_like(command)
+        for i in range(command.shape[1]):
+            shifted[:, i] = np.interp(t - delay, t, command[:, i])
+        command = shifted
+    v = vehicle.battery_nominal if vbat is None else np.concatenate(([vbat[0]], vbat[:-1]))[:, None]
+    thrust = vehicle.thrust_map.thrust(torch.as_tensor(command), torch.as_tensor(v)).numpy()
+    target = np.sqrt(np.maximum(thrust, 0.0) / vehicle.k_f)
+    dt = float(np.median(np.diff(t)))
+    tau_up = vehicle.motor_time_constant
+    tau_down = vehicle.motor_time_constant_down or tau_up
+    a_up, a_down = min(1.0, dt / tau_up), min(1.0, dt / tau_down)
+    if a_up == a_down:
+        rotor, _ = lfilter([a_up], [1.0, -(1.0 - a_up)], target, axis=0, zi=(1.0 - a_up) * target[:1])
+        return rotor
+    rotor = np.empty_like(target)
+    r = target[0].copy()
+    for k in range(len(target)):
+        r = r + np.where(target[k] >= r, a_up, a_down) * (target[k] - r)
+        rotor[k] = r
+    return rotor
+
+
+class Replay:
+    """The vehicle model evaluated along a log: :meth:`wrench` gives the predicted body force and torque.
+
+    ``inputs``: ``rpm`` replays measured rotor speeds, ``motors`` the motor commands through the
+    thrust map and motor lag, ``auto`` rotor speeds when logged. ``block`` (s) is the length of the
+    averaging blocks used for comparisons (:meth:`blocks`).
+    """
+
+    def __init__(self, vehicle: VehicleModel, meas: Measured, inputs: str = "auto", block: float = 0.05):
+        if inputs not in INPUT_KINDS:
+            raise InputError(f"--inputs {inputs!r}: expected one of {', '.join(INPUT_KINDS)}")
+        if inputs == "auto":
+            inputs = "rpm" if meas.rotor_speed is not None else "motors"
+        if inputs == "rpm" and meas.rotor_speed is None:
+            raise InputError(f"{meas.name}: --inputs rpm, but the log has no rpm1..rpm4 columns")
+        if inputs == "motors" and meas.motors is None:
+            raise InputError(f"{meas.name}: --inputs motors, but the log has no m1..m4 columns")
+        self.vehicle = vehicle
+        self.meas = meas
+        self.inputs = inputs
+        T = lambda a: torch.as_tensor(a, dtype=_DT)  # noqa: E731
+        self.p, self.v, self.q, self.w = T(meas.p), T(meas.v), T(meas.q), T(meas.w)
+        self.v_body = quat_rotate_inverse(self.q, self.v)
+        self.t = T(meas.t - meas.t[0])
+        self.vbat = None if meas.vbat is None else T(meas.vbat)
+        pos = vehicle.rotor_positions(_DT)
+        self._thrust_to_torque = torch.stack((pos[:, 1], -pos[:, 0], torch.zeros(4, dtype=_DT)), dim=-1)
+        dirs = torch.tensor(vehicle.rotor_directions, dtype=_DT)
+        self._omega2_to_torque = torch.stack((torch.zeros(4, dtype=_DT), torch.zeros(4, dtype=_DT),
+                                              -vehicle.k_m * dirs), dim=-1)
+        self._rotor_cache: dict[float, torch.Tensor] = {}
+        self.measured = np.concatenate((meas.force, meas.torque), axis=-1)  # (N, 6)
+        self.block_len = max(1, int(round(block / meas.dt)))
+        base_thrust = self.rotor_speed().square().sum(-1).numpy() * vehicle.k_f
+        self.collective_thrust = base_thrust  # (N,) N, model without effects
+        self.airborne = _airborne(meas, base_thrust, vehicle.weight)
+        self.mask = meas.valid & self.airborne
+        self._block_index = self._make_blocks()
+
+    # -- inputs ---------------------------------------------------------------
+    def rotor_speed(self, delay: float = 0.0) -> torch.Tensor:
+        """(N, 4) rad/s: measured, or the motor model's response to the commands (delayed by ``delay`` s)."""
+        if self.inputs == "rpm":
+            return torch.as_tensor(self.meas.rotor_speed, dtype=_DT)
+        key = round(delay, 6)
+        if key not in self._rotor_cache:
+            if len(self._rotor_cache) > 64:
+                self._rotor_cache.clear()
+            self._rotor_cache[key] = torch.as_tensor(
+                motor_response(self.meas.motors, self.meas.t, self.vehicle, self.meas.vbat, delay), dtype=_DT)
+        return self._rotor_cache[key]
+
+    # -- the model --------------------------------------------------------------
+    def effect_inputs(self, rotor: torch.Tensor, thrust: torch.Tensor, sel=slice(None), p=None, v=None, w=None,
+                      ) -> EffectInputs:
+        """:class:`EffectInputs` of samples ``sel`` (state overridable for open-loop prediction)."""
+        q = self.q[sel]
+        v_body = self.v_body[sel] if v is None else quat_rotate_inverse(q, v)
+        p = self.p[sel] if p is None else p
+        v = self.v[sel] if v is None else v
+        vbat = (self.vbat[sel] if self.vbat is not None
+                else torch.full_like(thrust[:, 0], self.vehicle.battery_nominal))
+        return EffectInputs(p=p, v=v, q=q, v_body=v_body, w=self.w[sel] if w is None else w,
+                            rotor_speed=rotor, motor_thrust=thrust, vbat=vbat, t=self.t[sel])
+
+    def _forces(self, effects: list[Effect], rotor: torch.Tensor, k_f_scale: float, sel=slice(None), p=None,
+                v=None, w=None) -> tuple[torch.Tensor, torch.Tensor]:
+        omega2 = rotor * rotor
+        thrust = self.vehicle.k_f * k_f_scale * omega2
+        torque = omega2 @ self._omega2_to_torque
+        force_effects = [e for e in effects if not isinstance(e, Latency)]
+        force_body = torch.zeros_like(rotor[:, :3])
+        if force_effects:
+            x = self.effect_inputs(rotor, thrust, sel, p, v, w)
+            battery = next((e for e in force_effects if isinstance(e, BatterySag)), None)
+            if battery is not None:
+                # as in the simulator: a voltage-aware thrust map already sees the voltage
+                battery.scales_thrust = not self.vehicle.thrust_map.depends_on_voltage
+                if self.vbat is None:
+                    x.vbat = battery.voltage(x, self.vehicle.motor_thrust_max())
+            force_body, force_world, thrust, torque = apply_effects(force_effects, x, thrust, torque)
+            if any(type(e).force_world is not Effect.force_world for e in force_effects):
+                force_body = force_body + quat_rotate_inverse(x.q, force_world)
+        torque = torque + thrust @ self._thrust_to_torque
+        force_body = force_body + torch.nn.functional.pad(thrust.sum(-1, keepdim=True), (2, 0))
+        return force_body, torque
+
+    def wrench(self, effects: list[Effect] = (), k_f_scale: float = 1.0) -> np.ndarray:
+        """(N, 6) predicted body force (N) and torque (N m) with ``effects`` switched on.
+
+        ``k_f_scale`` multiplies every rotor's thrust (a refitted k_f, and with it the thrust map).
+        """
+        delay = next((e.delay for e in effects if isinstance(e, Latency)), 0.0)
+        if delay and self.inputs == "rpm":
+            delay = 0.0  # measured rotor speeds already carry any command delay
+        force, torque = self._forces(list(effects), self.rotor_speed(delay), k_f_scale)
+        return torch.cat((force, torque), dim=-1).numpy()
+
+    # -- blocks -----------------------------------------------------------------
+    def _make_blocks(self) -> np.ndarray:
+        """(n_blocks, block_len) sample indices of blocks whose samples are all valid and airborne."""
+        n = self.block_len
+        N = (len(self.mask) // n) * n
+        idx = np.arange(N).reshape(-1, n)
+        keep = self.mask[:N].reshape(-1, n).all(axis=-1)
+        if np.count_nonzero(keep) < 10:
+            raise InputError(f"{self.meas.name}: fewer than 10 blocks of {n} samples in flight "
+                             "(is the vehicle airborne in this log?)")
+        return idx[keep]
+
+    def blocks(self, x: np.ndarray) -> np.ndarray:
+        """Block means (n_blocks, ...) of a per-sample array (N, ...)."""
+        return x[self._block_index].mean(axis=1)
+
+    @property
+    def block_times(self) -> np.ndarray:
+        """(n_blocks,) mean time of each block, s from the log start."""
+        return self.blocks(self.t.numpy())
+
+
+def _airborne(meas: Measured, thrust: np.ndarray, weight: float) -> np.ndarray:
+    """Samples in free flight: thrust above 30 % of the weight, above the resting height, away from contact."""
+    flying = thrust > 0.3 * weight
+    z = meas.p[:, 2]
+    resting = ~flying
+    if np.count_nonzero(resting) > 10:
+        flying &= z > np.median(z[resting]) + 0.01
+    # leave out 0.2 s after each take-off and before each landing (ground contact, spin-up)
+    margin = max(1, int(round(0.2 / meas.dt)))
+    edges = np.flatnonzero(np.diff(flying.astype(np.int8)))
+    for e in edges:
+        flying[max(0, e - margin):e + margin + 1] = False
+    return flying
+
+
+# ---------------------------------------------------------------------------
+# open-loop prediction
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class OpenLoop:
+    """Open-loop prediction errors at the horizon, over ``windows`` start points.
+
+    velocity_rms: (3,) m/s world axes; attitude_rms: deg; per-window arrays for plots.
+    """
+
+    horizon: float
+    windows: int
+    velocity_rms: np.ndarray
+    attitude_rms: float
+    start_times: np.ndarray
+    velocity_error: np.ndarray  # (W,) m/s norm at the horizon
+    attitude_error: np.ndarray  # (W,) deg at the horizon
+
+    def to_dict(self) -> dict:
+        return {"horizon_s": self.horizon, "windows": self.windows,
+                "velocity_rms_m_s": {"x": float(self.velocity_rms[0]), "y": float(self.velocity_rms[1]),
+                                     "z": float(self.velocity_rms[2]),
+                                     "norm": float(np.sqrt((self.velocity_rms ** 2).sum()))},
+                "attitude_rms_deg": float(self.attitude_rms)}
+
+
+def open_loop(replay: Replay, effects: list[Effect] = (), k_f_scale: float = 1.0, horizon: float = 0.5,
+              every: float = 0.1, sel: np.ndarray | None = None) -> OpenLoop:
+    """Integrate the model for ``horizon`` s from the measured state every ``every`` s.
+
+    Windows lie wholly inside samples in flight (and inside ``sel``, a boolean mask, if given).
+    Velocity uses the model's force with the measured attitude; attitude uses the model's torque.
+    """
+    meas = replay.meas
+    dt = meas.dt
+    steps = max(1, int(round(horizon / dt)))
+    stride = max(1, int(round(every / dt)))
+    ok = replay.mask if sel is None else replay.mask & sel
+    # a window starting at s needs ok[s .. s + steps]
+    csum = np.concatenate(([0], np.cumsum(~ok)))
+    starts = np.arange(0, len(ok) - steps - 1, stride)
+    starts = starts[(csum[starts + steps + 1] - csum[starts]) == 0]
+    if len(starts) == 0:
+        raise InputError(f"{meas.name}: no stretch of {horizon} s in flight for the open-loop prediction")
+    delay = next((e.delay for e in effects if isinstance(e, Latency)), 0.0)
+    rotor_all = replay.rotor_speed(delay if replay.inputs == "motors" else 0.0)
+    effects = list(effects)
+    J = torch.as_tensor(np.asarray(replay.vehicle.inertia), dtype=_DT)
+    J_inv = torch.linalg.inv(J)
+    g = torch.tensor([0.0, 0.0, -GRAVITY], dtype=_DT)
+    m = replay.vehicle.mass
+    s0 = torch.as_tensor(starts)
+    p, v, w, q = replay.p[s0].clone(), replay.v[s0].clone(), replay.w[s0].clone(), replay.q[s0].clone()
+    tt = replay.t
+    for j in range(steps):
+        k = s0 + j + 1
+        h = (tt[k] - tt[k - 1]).unsqueeze(-1)
+        force, torque = replay._forces(effects, rotor_all[k], k_f_scale, sel=k, p=p, v=v, w=w)
+        # the effect inputs use the measured attitude of row k; the step uses the attitude before it
+        accel = quat_rotate(replay.q[k - 1], force / m) + g
+        w_dot = (torque - torch.cross(w, w @ J.T, dim=-1)) @ J_inv.T
+        v = v + accel * h
+        p = p + v * h
+        w = w + w_dot * h
+        q = quat_integrate(q, w * h, 1.0)  # the rotation by w h (per-row step)
+    end = s0 + steps
+    v_err = (v - replay.v[end]).numpy()
+    dq = quat_mul(quat_conj(replay.q[end]), q)
+    att = np.degrees(2 * np.arccos(np.clip(np.abs(dq[:, 0].numpy()), 0.0, 1.0)))
+    return OpenLoop(horizon=horizon, windows=len(starts), velocity_rms=np.sqrt((v_err ** 2).mean(axis=0)),
+                    attitude_rms=float(np.sqrt((att ** 2).mean())), start_times=replay.t[s0].numpy(),
+                    velocity_error=np.linalg.norm(v_err, axis=-1), attitude_error=att)
