@@ -287,7 +287,7 @@ class CrazyflieLink(Link):
 
     def send(self, cmd: CTBR) -> None:
         if not self.conn.alive:
-            raise LinkError(f"connection lost: {self.conn.lost_reason or 'the link is closed'}")
+            raise LinkError(f"connection lost: {self.conn.lost_reason or 'the vehicle stopped answering'}")
         sp = ctbr_to_legacy(cmd, self.vehicle, self._vbat)
         self.conn.cf.commander.send_setpoint(sp.roll, sp.pitch, sp.yawrate, sp.thrust)
         self._send_times.append(time.perf_counter())
