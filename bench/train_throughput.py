@@ -1,14 +1,18 @@
 """Training throughput: frames/s of the rollout (simulator + observation + reward + actor sampling)
 and of the PPO update (4 epochs x 16 minibatches), at 1024, 4096 and 8192 environments.
 
-Run by hand:  python bench/train_throughput.py [--widths 256,64] [--envs 1024,4096,8192] [--threads 2]
-Prints a markdown table (and where the rollout time goes) for docs/benchmarks.md.
+Run by hand:  python bench/train_throughput.py [--widths 256,64] [--envs 1024,4096,8192] [--threads 2] [--write]
+Prints a markdown table (and where the rollout time goes); ``--write`` puts it into the
+``## Training throughput`` section of docs/benchmarks.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
+import os
 import time
+from pathlib import Path
 
 import torch
 
@@ -16,6 +20,9 @@ from sfdeploy.paths import DEFAULT_VEHICLE
 from sfdeploy.train.config import load_config
 from sfdeploy.train.runner import Trainer
 from sfdeploy.vehicle import load_vehicle
+
+SECTION = "## Training throughput"
+DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
 
 def measure(n_envs: int, width: int, steps: int, repeats: int) -> dict:
@@ -50,6 +57,17 @@ def measure(n_envs: int, width: int, steps: int, repeats: int) -> dict:
     return {"rollout": frames / best_r, "update": frames / best_u, "total": frames / (best_r + best_u), "parts": parts}
 
 
+def write_section(body: str) -> None:
+    """Replace (or append) the SECTION of docs/benchmarks.md with ``body``."""
+    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
+    start = text.find(SECTION + "\n")
+    if start < 0:
+        DOC.write_text(text.rstrip("\n") + "\n\n" + body + "\n")
+        return
+    end = text.find("\n## ", start + len(SECTION))
+    DOC.write_text(text[:start] + body + ("\n" + text[end:] if end >= 0 else "\n"))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--widths", default="256,64")
@@ -57,20 +75,32 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=32, help="rollout steps per iteration")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--write", action="store_true", help="write the table to docs/benchmarks.md")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, rollout {args.steps} steps, "
-          "update 4 epochs x 16 minibatches")
-    print("| networks | envs | rollout frames/s | update frames/s | iteration frames/s | sim step ms | "
-          "observation ms | actor sample ms | env step ms |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    lines = [SECTION, "",
+             f"`python bench/train_throughput.py --threads {args.threads}` on {datetime.date.today().isoformat()} "
+             f"(2-core AMD EPYC VM, torch {torch.__version__} CPU, {torch.get_num_threads()} thread(s), load average "
+             f"{os.getloadavg()[0]:.1f} at the start: other jobs were sharing the two cores). One iteration = rollout "
+             f"of {args.steps} steps of every env (simulator, observation, reward, resets, actor sampling) + PPO update "
+             "(critic values, GAE, 4 epochs x 16 minibatches, actor and critic). Best of "
+             f"{args.repeats}. The last four columns are ms per call at that batch size.", "",
+             "| networks | envs | rollout frames/s | update frames/s | iteration frames/s | sim step ms | "
+             "observation ms | actor sample ms | env step ms |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for line in lines:
+        print(line, flush=True)
     for w in (int(x) for x in args.widths.split(",")):
         for n in (int(x) for x in args.envs.split(",")):
             r = measure(n, w, args.steps, args.repeats)
             p = r["parts"]
-            print(f"| {w}x3 | {n} | {r['rollout']:,.0f} | {r['update']:,.0f} | {r['total']:,.0f} | "
-                  f"{p['simulator step']:.2f} | {p['observation']:.2f} | {p['actor sample']:.2f} | "
-                  f"{p['env step (sim + reward + resets)']:.2f} |", flush=True)
+            lines.append(f"| {w}x3 | {n} | {r['rollout']:,.0f} | {r['update']:,.0f} | {r['total']:,.0f} | "
+                         f"{p['simulator step']:.2f} | {p['observation']:.2f} | {p['actor sample']:.2f} | "
+                         f"{p['env step (sim + reward + resets)']:.2f} |")
+            print(lines[-1], flush=True)
+    if args.write:
+        write_section("\n".join(lines) + "\n")
+        print(f"written to {DOC}")
 
 
 if __name__ == "__main__":

@@ -180,8 +180,8 @@ def greedy_return(tr: Trainer, steps: int = 200) -> float:
 
 
 def test_short_run_learns_to_hover(vehicle, tmp_path):
-    cfg = tiny("num_envs=256", "rollout_steps=16", "trajectories.polynomial=0", "trajectories.zigzag=0",
-               "trajectories.hover=1", "reset_tilt=0", "ppo.lr=3e-3", "ppo.epochs=4", "total_frames=81920",
+    cfg = tiny("num_envs=128", "rollout_steps=16", "trajectories.polynomial=0", "trajectories.zigzag=0",
+               "trajectories.hover=1", "reset_tilt=0", "ppo.lr=3e-3", "ppo.epochs=4", "total_frames=40960",
                "checkpoint_every=1000")
     tr = Trainer(vehicle, cfg, tmp_path / "hover")
     before = greedy_return(tr)

@@ -112,12 +112,12 @@ def run(args: argparse.Namespace) -> int:
     console.print(f"trained {state.iteration} iterations, {state.frames / 1e6:.1f} M frames in "
                   f"{state.wall_time / 60:.1f} min -> {display(out)}")
     if results:
-        table = Table(title=f"MED (m), mean (std) — vehicle {vehicle.name}")
-        table.add_column("controller")
-        for case in BENCHMARK:
-            table.add_column(case.label, justify="right")
-        for name, res in results.items():
-            table.add_row(name, *[r.summary.format() for r in res])
+        table = Table(title=f"sfdeploy eval of {trainer.name} — vehicle {vehicle.name}")
+        for col in ("case", "MED (m), mean (std)", "max error (m)", "failures"):
+            table.add_column(col, justify="left" if col == "case" else "right")
+        for r in results[trainer.name]:
+            s = r.summary
+            table.add_row(r.case.label, s.format(), f"{s.max_error:.3f}", f"{s.failures}/{s.trials}")
         console.print(table)
         if any(r.summary.failures for r in results[trainer.name]):
             return 3

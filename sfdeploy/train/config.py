@@ -177,19 +177,12 @@ def _coerce(key: str, value: Any, hint: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(f"config {key}: expected a number, got {value!r}")
         return float(value)
-    if hint is int:
-        if isinstance(value, float) and value.is_integer():
+    names = {int: "an integer", bool: "true or false", str: "a string"}
+    if hint in names:
+        if hint is int and isinstance(value, float) and value.is_integer():
             value = int(value)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(f"config {key}: expected an integer, got {value!r}")
-        return value
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise InputError(f"config {key}: expected true or false, got {value!r}")
-        return value
-    if hint is str:
-        if not isinstance(value, str):
-            raise InputError(f"config {key}: expected a string, got {value!r}")
+        if not isinstance(value, hint) or (hint is not bool and isinstance(value, bool)):
+            raise InputError(f"config {key}: expected {names[hint]}, got {value!r}")
         return value
     origin = getattr(hint, "__origin__", None)
     if origin is list:
