@@ -12,7 +12,7 @@ from rich.table import Table
 from ..flight.safety import SafetyConfig
 from ..flight.session import FlyOptions, fly
 from ..links import open_link
-from ..paths import resolve
+from ..paths import DEFAULT_VEHICLE, resolve
 from ..trajectories import TRAJECTORIES, make_trajectory
 from .common import (add_controller_args, add_effects_arg, add_vehicle_arg, console, controller_from_args,
                      effects_from_args, fmt_m, print_json, vehicle_from_args)
@@ -29,7 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of random trajectories and simulator noise")
     p.add_argument("--link", default="sim", help="sim (default), udp://127.0.0.1:19850, radio://0/80/2M/E7E7E7E7E7, "
                                                  "mavlink:udpin:0.0.0.0:14540")
-    add_vehicle_arg(p, "vehicle model: the simulated vehicle, or the calibration of a real one")
+    add_vehicle_arg(p, "vehicle model: the simulated vehicle, or the calibration of a real one; "
+                       "a platform bundle's vehicle.yaml when --policy has one")
+    p.set_defaults(vehicle=None)  # resolved in run(): the bundle's vehicle.yaml, else the default
     p.add_argument("--calibration", default=None,
                    help="sim only: the model the link believes when converting thrust (default: --vehicle)")
     add_controller_args(p)
@@ -64,6 +66,11 @@ def _geofence(text: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.vehicle is None:  # a platform bundle (sfdeploy export --platform) carries its vehicle model
+        from ..px4.bundle import bundle_vehicle_path
+
+        bundled = bundle_vehicle_path(resolve(args.policy)) if args.controller == "policy" else None
+        args.vehicle = str(bundled or DEFAULT_VEHICLE)
     vehicle = vehicle_from_args(args.vehicle)
     calibration = vehicle_from_args(args.calibration) if args.calibration else None
     track = make_trajectory(args.traj, args.speed, laps=args.laps, duration=args.duration, seed=args.seed)
