@@ -14,7 +14,7 @@ import sys
 from .. import __version__
 from ..errors import SfdeployError
 
-COMMAND_MODULES = ("fly", "evaluate", "policy", "vehicle", "calibrate", "sim_server", "firmware", "train", "model", "simulate_log", "export")
+COMMAND_MODULES = ("fly", "evaluate", "policy", "vehicle", "calibrate", "sim_server", "firmware", "train", "model", "simulate_log", "export", "px4_sim")
 
 
 def build_parser() -> argparse.ArgumentParser:

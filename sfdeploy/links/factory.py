@@ -23,4 +23,8 @@ def open_link(uri: str, *, vehicle: VehicleModel, calibration: VehicleModel | No
 
         keys = ("param_sets", "state_source", "mocap", "cache_dir")
         return CrazyflieLink(uri, calibration or vehicle, **{k: options[k] for k in keys if k in options})
-    raise InputError(f"--link {uri!r}: unknown link (use 'sim', radio://... or udp://...)")
+    if uri.startswith("mavlink:"):
+        from ..px4.link import Px4Link
+
+        return Px4Link(uri.removeprefix("mavlink:"), vehicle)
+    raise InputError(f"--link {uri!r}: unknown link (use 'sim', radio://..., udp://... or mavlink:udpin:HOST:PORT)")

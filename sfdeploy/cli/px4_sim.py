@@ -1,0 +1,85 @@
+"""``sfdeploy px4-sim``: a simulated PX4 speaking MAVLink over UDP, to fly ``--link mavlink:...`` against."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from ..paths import CALIBRATION_DIR
+from .common import add_effects_arg, console, effects_from_args, vehicle_from_args
+
+AIR_VEHICLE = CALIBRATION_DIR / "air.yaml"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("px4-sim", help="run a simulated PX4 (MAVLink over UDP) for 'fly --link mavlink:...'",
+                       description="A simulated PX4 that sends to the companion computer's port as PX4 SITL does "
+                                   "(fly it with: sfdeploy fly --link mavlink:udpin:0.0.0.0:PORT ...). It runs "
+                                   "until Ctrl-C or --duration and prints what happens.")
+    p.add_argument("--port", type=int, default=14540, help="the companion computer's UDP port (default 14540)")
+    p.add_argument("--host", default="127.0.0.1", help="the companion computer's address (default 127.0.0.1)")
+    p.add_argument("--vehicle", default=str(AIR_VEHICLE), help="vehicle model YAML (default: calibration/air.yaml)")
+    add_effects_arg(p)
+    p.add_argument("--offboard-loss-timeout", type=float, default=1.0, metavar="S",
+                   help="COM_OF_LOSS_T: seconds without setpoints before the failsafe (default 1.0)")
+    p.add_argument("--offboard-loss-action", choices=("land", "hold"), default="land",
+                   help="COM_OBL_RC_ACT: what the failsafe does (default land)")
+    p.add_argument("--velocity-frame", choices=("ned", "body"), default="ned",
+                   help="ODOMETRY velocity frame: ned (PX4 >= 1.14, default) or body (older PX4)")
+    p.add_argument("--no-odometry", action="store_true",
+                   help="refuse ODOMETRY (the link then uses LOCAL_POSITION_NED + ATTITUDE_QUATERNION)")
+    p.add_argument("--rate-hz", type=float, default=None, help="PX4 rate-controller rate (default: the vehicle's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of simulator noise")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    p.add_argument("--json", action="store_true", help="print events as JSON lines")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import InputError
+    from ..px4.sim_peer import Px4SimConfig, Px4SimPeer
+
+    if not 1 <= args.port <= 65535:
+        raise InputError(f"--port {args.port}: expected 1..65535")
+    vehicle = vehicle_from_args(args.vehicle)
+    if vehicle.rate_controller.kind != "px4_rate":
+        raise InputError(f"--vehicle {args.vehicle}: its rate controller is {vehicle.rate_controller.kind}, "
+                         "px4-sim needs a px4_rate vehicle such as calibration/air.yaml")
+    config = Px4SimConfig(offboard_loss_timeout=args.offboard_loss_timeout, offboard_loss_action=args.offboard_loss_action,
+                          velocity_frame=args.velocity_frame, odometry=not args.no_odometry)
+    sys.setswitchinterval(0.0005)  # let the MAVLink thread in promptly beside the simulator thread
+    peer = Px4SimPeer(vehicle, f"udpout:{args.host}:{args.port}", config,
+                      effects=effects_from_args(args.effects, vehicle), seed=args.seed, rate_hz=args.rate_hz)
+    if not args.json:
+        console.print(f"px4-sim: {vehicle.name} sending to udp {args.host}:{args.port}; COM_OF_LOSS_T "
+                      f"{config.offboard_loss_timeout:g} s -> {config.offboard_loss_action}; Ctrl-C to stop")
+    peer.start()
+    shown, last_status = 0, time.monotonic()
+    started = time.monotonic()
+    try:
+        while args.duration is None or time.monotonic() - started < args.duration:
+            time.sleep(0.05)
+            shown = _print_events(peer, shown, args.json)
+            if not args.json and time.monotonic() - last_status >= 5.0:
+                last_status = time.monotonic()
+                s = peer.status()
+                console.print(f"[dim]t={s['t']:7.2f} s  {s['mode']} {'armed' if s['armed'] else 'disarmed'}  "
+                              f"z={s['position'][2]:.2f} m  setpoints {s['setpoints']}  overruns {s['overruns']}[/]")
+    except KeyboardInterrupt:
+        pass
+    finally:
+        peer.stop()
+        _print_events(peer, shown, args.json)
+    return 0
+
+
+def _print_events(peer, shown: int, as_json: bool) -> int:
+    events = peer.events[shown:]
+    for t, text in events:
+        if as_json:
+            print(json.dumps({"t": t, "event": text}), flush=True)
+        else:
+            console.print(f"[{t:8.3f}] {text}")
+    return shown + len(events)

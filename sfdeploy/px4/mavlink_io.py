@@ -1,0 +1,231 @@
+"""MAVLink plumbing shared by the PX4 link and the simulated PX4: connections, ids, modes, one I/O thread.
+
+pymavlink picks the wire version when ``mavutil`` is first imported (reference/PX4.md): this module
+sets ``MAVLINK20=1`` before importing it, and every MAVLink user in sfdeploy imports mavutil from here.
+Connection objects are not thread-safe, so each connection is owned by one :class:`MavlinkWorker`
+thread: it alone reads and writes the socket; other threads hand it work with :meth:`MavlinkWorker.call`
+(which wakes it at once through a pipe), so nothing outside it ever waits on the network.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import os
+import select
+import threading
+import time
+from collections.abc import Callable, Sequence
+
+os.environ.setdefault("MAVLINK20", "1")
+os.environ.setdefault("MAVLINK_DIALECT", "common")
+from pymavlink import mavutil  # noqa: E402  (after the environment is set)
+
+from ..errors import LinkError  # noqa: E402
+
+mavlink = mavutil.mavlink
+log = logging.getLogger("sfdeploy.px4")
+
+# ids (reference/PX4.md): PX4 is system 1 component 1 and ignores commands carrying its own ids, so the
+# companion computer speaks as system 1, component 191 (MAV_COMP_ID_ONBOARD_COMPUTER)
+AUTOPILOT_SYSID = 1
+AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
+ONBOARD_SYSID = 1
+ONBOARD_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+BODY_RATE_TYPE_MASK = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128: use rates + thrust, ignore q
+FORCE_ARM_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that overrides PX4's checks
+
+MAIN_AUTO, MAIN_OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
+SUB_LOITER, SUB_LAND = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND
+
+RESULT_NAMES = {k: v.name for k, v in mavlink.enums["MAV_RESULT"].items()}  # 0 -> "MAV_RESULT_ACCEPTED" ...
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """HEARTBEAT custom_mode of a PX4 main/sub mode: main << 16 | sub << 24 (OFFBOARD = 0x60000)."""
+    return (main << 16) | (sub << 24)
+
+
+MODE_OFFBOARD = px4_custom_mode(MAIN_OFFBOARD)
+MODE_HOLD = px4_custom_mode(MAIN_AUTO, SUB_LOITER)
+MODE_LAND = px4_custom_mode(MAIN_AUTO, SUB_LAND)
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """PX4's name of a HEARTBEAT custom_mode (OFFBOARD, LOITER, LAND, ...)."""
+    return mavutil.interpret_px4_mode(0, custom_mode)
+
+
+def result_name(result: int) -> str:
+    """MAV_RESULT number -> its short name (ACCEPTED, TEMPORARILY_REJECTED, ...)."""
+    return RESULT_NAMES.get(result, f"result {result}").removeprefix("MAV_RESULT_")
+
+
+def open_connection(uri: str, source_system: int, source_component: int) -> mavutil.mavfile:
+    """A pymavlink connection (``udpin:HOST:PORT`` listens, ``udpout:HOST:PORT`` sends first); LinkError on failure."""
+    if mavlink.WIRE_PROTOCOL_VERSION != "2.0":
+        raise LinkError("pymavlink was imported before MAVLINK20=1 was set; import sfdeploy.px4 first")
+    if not uri.startswith(("udpin:", "udpout:", "tcp:", "tcpin:")) or uri.count(":") != 2:
+        raise LinkError(f"MAVLink address {uri!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT "
+                        "or tcpin:HOST:PORT")
+    try:
+        return mavutil.mavlink_connection(uri, source_system=source_system, source_component=source_component,
+                                          autoreconnect=False)
+    except (OSError, ValueError) as e:
+        raise LinkError(f"MAVLink address {uri!r}: {e}") from None
+
+
+def bound_port(conn: mavutil.mavfile) -> int | None:
+    """The local UDP port of a connection (useful with port 0), or None."""
+    sock = getattr(conn, "port", None)
+    try:
+        return sock.getsockname()[1] if sock is not None else None
+    except OSError:
+        return None
+
+
+class MavlinkWorker:
+    """The one thread that touches a MAVLink connection.
+
+    It waits on the socket and a wake-up pipe; whenever either fires it runs the queued calls
+    (``fn(conn)``), parses every pending message into ``on_message(msg)``, and calls ``on_tick(now)``
+    when due; ``on_tick`` returns the monotonic time of its next call. An exception in a callback ends
+    the thread and is kept in :attr:`error` for the owner to report.
+    """
+
+    def __init__(self, conn: mavutil.mavfile, on_message: Callable[[object], None],
+                 on_tick: Callable[[float], float] | None = None, name: str = "sfdeploy-mavlink"):
+        self.conn = conn
+        self.on_message = on_message
+        self.on_tick = on_tick
+        self.error: BaseException | None = None
+        self._calls: collections.deque = collections.deque()
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._stop = threading.Event()
+        self._tick_now = False
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def call(self, fn: Callable[[mavutil.mavfile], None]) -> None:
+        """Run ``fn(conn)`` on the I/O thread as soon as possible (never blocks the caller)."""
+        self._calls.append(fn)
+        self._wake()
+
+    def tick_now(self) -> None:
+        """Call ``on_tick`` at once instead of at the time it asked for (its schedule changed)."""
+        self._tick_now = True
+        self._wake()
+
+    def _wake(self) -> None:
+        try:
+            os.write(self._wake_w, b"x")
+        except (BlockingIOError, OSError):  # pipe full (it is already awake) or closed
+            pass
+
+    def stop(self, timeout: float = 1.0) -> None:
+        """Run the calls still queued, stop the thread and close the connection and pipe (safe twice)."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._wake()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+        for fd in (self._wake_r, self._wake_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+    def _run_calls(self) -> None:
+        while self._calls:
+            self._calls.popleft()(self.conn)
+
+    def _run(self) -> None:
+        fd = self.conn.fd
+        next_tick = time.monotonic()
+        try:
+            while not self._stop.is_set():
+                timeout = max(0.0, min(0.05, next_tick - time.monotonic())) if self.on_tick else 0.05
+                ready = select.select([fd, self._wake_r], [], [], timeout)[0]
+                if self._wake_r in ready:
+                    try:
+                        os.read(self._wake_r, 4096)
+                    except BlockingIOError:
+                        pass
+                self._run_calls()
+                while (msg := self.conn.recv_msg()) is not None:
+                    if msg.get_type() != "BAD_DATA":
+                        self.on_message(msg)
+                now = time.monotonic()
+                if self.on_tick is not None and (now >= next_tick or self._tick_now):
+                    self._tick_now = False
+                    next_tick = self.on_tick(now)
+            self._run_calls()  # last words (a land or disarm command queued while stopping)
+        except BaseException as e:  # noqa: BLE001  the owner reports it
+            if not self._stop.is_set():
+                self.error = e
+                log.error("MAVLink I/O thread failed: %s: %s", type(e).__name__, e)
+
+
+class CommandSender:
+    """COMMAND_LONG with COMMAND_ACK waiting, timeouts and retransmission (confirmation counts up).
+
+    :meth:`on_message` must see every message of the connection (call it from the worker's handler).
+    """
+
+    def __init__(self, worker: MavlinkWorker, target_system: int = AUTOPILOT_SYSID,
+                 target_component: int = AUTOPILOT_COMPID):
+        self.worker = worker
+        self.target = (target_system, target_component)
+        self._lock = threading.Lock()
+        self._pending: dict[int, tuple[threading.Event, list]] = {}
+
+    def on_message(self, msg) -> None:
+        if msg.get_type() != "COMMAND_ACK":
+            return
+        with self._lock:
+            waiter = self._pending.get(msg.command)
+        if waiter is not None and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
+            waiter[1].append(msg.result)
+            waiter[0].set()
+
+    def send(self, command: int, params: Sequence[float], confirmation: int = 0) -> None:
+        """Fire and forget."""
+        p = list(params) + [0.0] * (7 - len(params))
+        ts, tc = self.target
+        self.worker.call(lambda c: c.mav.command_long_send(ts, tc, command, confirmation, *p))
+
+    def command(self, command: int, params: Sequence[float], timeout: float = 0.5, retries: int = 2) -> int | None:
+        """Send and wait for the ACK: the MAV_RESULT, or None if none came after ``retries`` resends."""
+        event, results = threading.Event(), []
+        with self._lock:
+            self._pending[command] = (event, results)
+        try:
+            for attempt in range(retries + 1):
+                self.send(command, params, confirmation=attempt)
+                if event.wait(timeout):
+                    return results[0]
+                if not self.worker.alive:
+                    return None
+            return None
+        finally:
+            with self._lock:
+                self._pending.pop(command, None)
+
+
+def send_onboard_heartbeat(conn: mavutil.mavfile) -> None:
+    """The companion computer's 1 Hz HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID)."""
+    conn.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                            mavlink.MAV_STATE_ACTIVE)
