@@ -206,18 +206,19 @@ def test_resume_matches_an_uninterrupted_run(vehicle, tmp_path):
     assert [r["mean_reward"] for r in straight.state.rows] == [r["mean_reward"] for r in resumed.state.rows]
 
 
-def test_trained_bundle_flies_like_an_imported_policy(vehicle, tmp_path):
+@pytest.mark.parametrize("time_input, dim", [("critic", 42), ("both", 46)])
+def test_trained_bundle_flies_like_an_imported_policy(vehicle, tmp_path, time_input, dim):
     from sfdeploy.control import PolicyController
     from sfdeploy.evaluate import rollout
     from sfdeploy.policy import load_policy
     from sfdeploy.trajectories import make_trajectory
 
-    tr = Trainer(vehicle, tiny("total_frames=256"), tmp_path / "p")
+    tr = Trainer(vehicle, tiny("total_frames=256", f"time_input={time_input}"), tmp_path / "p")
     tr.train()
     pol = load_policy(tmp_path / "p")
-    assert pol.metadata.hidden == [16, 16] and pol.metadata.observation.dim == 42
+    assert pol.metadata.hidden == [16, 16] and pol.metadata.observation.dim == dim
     assert pol.metadata.provenance["frames"] == 256
-    obs = torch.randn(5, 42)
+    obs = torch.randn(5, dim)
     with torch.inference_mode():  # as the flight loop runs it
         assert torch.allclose(pol.module(obs), tr.actor.cpu()(obs), atol=1e-6)
     ro = rollout(PolicyController(pol), vehicle, make_trajectory("figure8", "normal", laps=0.05))

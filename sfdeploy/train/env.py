@@ -211,7 +211,8 @@ class TrainEnv:
             ~torch.isfinite(state.p).all(-1)
         truncated = (self.steps >= self.cfg.episode_length) & ~terminated
         trunc_ids = truncated.nonzero().squeeze(-1)
-        final_critic = self.observations(trunc_ids)[1] if len(trunc_ids) else torch.zeros(0, self.critic_obs_dim)
+        final_critic = (self.observations(trunc_ids)[1] if len(trunc_ids)
+                        else torch.zeros(0, self.critic_obs_dim, device=self.device))
         err_xy = (state.p[:, :2] - ref[:, :2]).norm(dim=-1)
         done_ids = (terminated | truncated).nonzero().squeeze(-1)
         lengths, returns = self.steps[done_ids].clone(), self.episode_return[done_ids].clone()

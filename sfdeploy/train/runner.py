@@ -137,6 +137,7 @@ class Trainer:
         buf_r = torch.empty(T, B, device=self.device)
         buf_done = torch.empty(T, B, dtype=torch.bool, device=self.device)
         err = torch.zeros(B, device=self.device)
+        env_reward = torch.zeros(B, device=self.device)
         lengths, returns = [], []
         for t in range(T):
             u, logp = self.ppo.sample(obs)
@@ -148,11 +149,12 @@ class Trainer:
             buf_obs[t], buf_cobs[t], buf_u[t], buf_logp[t] = obs, cobs, u, logp
             buf_r[t], buf_done[t] = reward, res.terminated | res.truncated
             err += res.err_xy
+            env_reward += res.reward
             lengths.append(res.done_lengths)
             returns.append(res.done_returns)
             obs, cobs = env.observations()
         lengths_t, returns_t = torch.cat(lengths), torch.cat(returns)
-        stats = {"mean_reward": float(buf_r.mean()), "tracking_error": float(err.mean() / T),
+        stats = {"mean_reward": float(env_reward.mean() / T), "tracking_error": float(err.mean() / T),
                  "done_frac": float(buf_done.float().mean()),
                  "episode_length": float(lengths_t.float().mean()) if len(lengths_t) else math.nan,
                  "episode_return": float(returns_t.mean()) if len(returns_t) else math.nan}
