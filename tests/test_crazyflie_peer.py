@@ -178,8 +178,11 @@ def test_mocap_state_source_with_the_mock_backend(peer, vehicle, tmp_path):
     assert math.isfinite(link.conn.connect_time or math.nan)
 
 
-def test_delay_fault_adds_latency_both_ways(vehicle, tmp_path):
-    slow = start_peer(vehicle, delay_ms=25.0)
+def test_delay_fault_adds_latency_both_ways(peer, vehicle, tmp_path):
+    warm = CflibConnection(peer.uri, tmp_path, timeout=5.0)
+    warm.open()  # fills the TOC cache (same TOCs, same CRCs)
+    warm.close()
+    slow = start_peer(vehicle, delay_ms=10.0)
     try:
         conn = CflibConnection(slow.uri, tmp_path, timeout=10.0)
         cf = conn.open()
@@ -188,4 +191,4 @@ def test_delay_fault_adds_latency_both_ways(vehicle, tmp_path):
         conn.close()
     finally:
         slow.stop()
-    assert 50.0 <= rtt < 120.0  # 2 x 25 ms plus the host's own delays
+    assert 20.0 <= rtt < 80.0  # 2 x 10 ms plus the host's own delays

@@ -157,7 +157,6 @@ class SimCrazyflie:
         self.commander = FirmwareCommander(self.param)
         self.kalman = KalmanVariance()
         self.sim = Simulator(vehicle, 1, dt=dt, rate_hz=1.0 / dt, effects=effects, seed=seed)
-        self._start = start
         self._pending_reset: dict | None = {"p": start, "hover": False}
         self._apply_reset()
         self.rt = RealtimeVehicle(self.sim, self._command, on_step=self._on_step)
