@@ -29,8 +29,9 @@ def test_allocation_is_pxs_normalised_quad_x(air):
     assert isinstance(make_rate_controller(air, torch.device("cpu"), torch.float32), Px4RateController)
 
 
-def test_hover_holds_and_rate_steps_settle(air):
-    sim = Simulator(air, 3)
+@pytest.mark.parametrize("rate_hz", [400.0, 100.0])
+def test_hover_holds_and_rate_steps_settle(air, rate_hz):
+    sim = Simulator(air, 3, rate_hz=rate_hz)
     hover = torch.full((3,), air.hover_command())
     for _ in range(100):
         s = sim.step(hover, torch.zeros(3, 3))

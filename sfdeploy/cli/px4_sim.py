@@ -26,6 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="COM_OF_LOSS_T: seconds without setpoints before the failsafe (default 1.0)")
     p.add_argument("--offboard-loss-action", choices=("land", "hold"), default="land",
                    help="COM_OBL_RC_ACT: what the failsafe does (default land)")
+    p.add_argument("--offboard-stream-required", type=float, default=1.0, metavar="S",
+                   help="seconds of setpoints PX4 wants before it accepts OFFBOARD (default 1.0; raise it to see a "
+                        "refusal)")
     p.add_argument("--velocity-frame", choices=("ned", "body"), default="ned",
                    help="ODOMETRY velocity frame: ned (PX4 >= 1.14, default) or body (older PX4)")
     p.add_argument("--no-odometry", action="store_true",
@@ -48,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--vehicle {args.vehicle}: its rate controller is {vehicle.rate_controller.kind}, "
                          "px4-sim needs a px4_rate vehicle such as calibration/air.yaml")
     config = Px4SimConfig(offboard_loss_timeout=args.offboard_loss_timeout, offboard_loss_action=args.offboard_loss_action,
-                          velocity_frame=args.velocity_frame, odometry=not args.no_odometry)
+                          offboard_stream_required=args.offboard_stream_required, velocity_frame=args.velocity_frame,
+                          odometry=not args.no_odometry)
     sys.setswitchinterval(0.0005)  # let the MAVLink thread in promptly beside the simulator thread
     peer = Px4SimPeer(vehicle, f"udpout:{args.host}:{args.port}", config,
                       effects=effects_from_args(args.effects, vehicle), seed=args.seed, rate_hz=args.rate_hz)
@@ -56,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         console.print(f"px4-sim: {vehicle.name} sending to udp {args.host}:{args.port}; COM_OF_LOSS_T "
                       f"{config.offboard_loss_timeout:g} s -> {config.offboard_loss_action}; Ctrl-C to stop")
     peer.start()
-    shown, last_status = 0, time.monotonic()
+    shown, last_status, last_overruns = 0, time.monotonic(), 0
     started = time.monotonic()
     try:
         while args.duration is None or time.monotonic() - started < args.duration:
@@ -67,6 +71,10 @@ def run(args: argparse.Namespace) -> int:
                 s = peer.status()
                 console.print(f"[dim]t={s['t']:7.2f} s  {s['mode']} {'armed' if s['armed'] else 'disarmed'}  "
                               f"z={s['position'][2]:.2f} m  setpoints {s['setpoints']}  overruns {s['overruns']}[/]")
+                if s["overruns"] - last_overruns > 25:  # more than 5 % of the steps of the last 5 s
+                    console.print("[yellow]warning: the simulator is behind real time on this machine; a lower "
+                                  "--rate-hz (e.g. 100) costs less[/]")
+                last_overruns = s["overruns"]
     except KeyboardInterrupt:
         pass
     finally:

@@ -99,10 +99,11 @@ class Px4Link(Link):
         self._t0 = time.monotonic()
         self._phase = "closed"  # prearm -> armed_idle -> flight -> stopping (or tripped)
         self._hb: _Heartbeat | None = None
-        self._latest: StateSample | None = None
+        self._raw: tuple | None = None  # newest state as received (the I/O thread's, plain numbers)
+        self._latest: StateSample | None = None  # ... converted to ENU/FLU by the loop's thread, on demand
         self._attitude = None  # latest ATTITUDE_QUATERNION (LOCAL_POSITION_NED + ATTITUDE_QUATERNION source)
         self._vbat: float | None = None
-        self._accel: list[float] | None = None
+        self._accel: tuple[float, float, float] | None = None  # body FRD, m/s^2
         self._texts: collections.deque = collections.deque(maxlen=8)
         self._params: dict[str, float] = {}
         self._fault: str | None = None
@@ -154,9 +155,9 @@ class Px4Link(Link):
         if self._hb.armed:
             raise LinkError("PX4 is already armed: land and disarm it before an offboard flight")
         self._request_streams()
-        self._wait(lambda: self._latest is not None, 2.0,
+        self._wait(lambda: self._raw is not None, 2.0,
                    f"no state from PX4 within 2 s ({self._source} asked for at {o.state_rate_hz:g} Hz)")
-        self._origin_z = float(self._latest.state.p[0, 2])
+        self._origin_z = float(self._sample().state.p[0, 2])
         self._read_params()
 
     def _engage(self) -> None:
@@ -268,7 +269,7 @@ class Px4Link(Link):
         elif kind == "SYS_STATUS" and msg.voltage_battery not in (0, 65535):
             self._vbat = millivolts_to_volts(msg.voltage_battery)
         elif kind == "HIGHRES_IMU":
-            self._accel = frd_to_flu(torch.tensor((msg.xacc, msg.yacc, msg.zacc))).tolist()
+            self._accel = (msg.xacc, msg.yacc, msg.zacc)
         elif kind == "STATUSTEXT":
             self._texts.append((time.monotonic(), msg.text))
             log.info("PX4: %s", msg.text)
@@ -286,21 +287,34 @@ class Px4Link(Link):
                 self._set_fault("PX4 disarmed during the flight")
 
     def _publish(self, msg, p, q, v, w, t_vehicle: float, velocity_in_body: bool = False) -> None:
+        """Keep the newest state as plain numbers (the I/O thread does as little as it can under the GIL)."""
+        raw = (msg._timestamp, t_vehicle, p, tuple(q), v, w, velocity_in_body, self._vbat, self._accel)
+        with self._lock:
+            self._raw = raw
+            self._state_times.append(time.monotonic())
+
+    def _sample(self) -> StateSample | None:
+        """The newest state as a StateSample in ENU/FLU, converted once per new message (on the caller's thread)."""
+        with self._lock:
+            raw, cached = self._raw, self._latest
+        if raw is None or (cached is not None and cached.t_host == raw[0] and cached.t_vehicle == raw[1]):
+            return cached
+        t_host, t_vehicle, p, q, v, w, velocity_in_body, vbat, accel = raw
         f = torch.float32
         pe, qe, ve, we = state_ned_frd_to_enu_flu(torch.tensor(p, dtype=f), torch.tensor(q, dtype=f),
                                                   torch.tensor(v, dtype=f), torch.tensor(w, dtype=f), velocity_in_body)
-        vbat, accel = self._vbat, self._accel
         extras = {}
         if vbat is not None:
             extras["vbat"] = vbat
         if accel is not None:
-            extras.update(ax=accel[0], ay=accel[1], az=accel[2])
+            ax, ay, az = frd_to_flu(torch.tensor(accel, dtype=torch.float64)).tolist()
+            extras.update(ax=ax, ay=ay, az=az)
         state = State(p=pe.unsqueeze(0), q=qe.unsqueeze(0), v=ve.unsqueeze(0), w=we.unsqueeze(0),
                       vbat=None if vbat is None else torch.tensor([vbat], dtype=f))
-        sample = StateSample(state=state, t_host=msg._timestamp, t_vehicle=t_vehicle, extras=extras)
+        sample = StateSample(state=state, t_host=t_host, t_vehicle=t_vehicle, extras=extras)
         with self._lock:
             self._latest = sample
-            self._state_times.append(time.monotonic())
+        return sample
 
     def _on_tick(self, now: float) -> float:
         o = self.options
@@ -365,8 +379,7 @@ class Px4Link(Link):
 
     def read_state(self) -> StateSample | None:
         self._check()
-        with self._lock:
-            return self._latest
+        return self._sample()
 
     def send(self, cmd: CTBR) -> None:
         self._check()
@@ -396,7 +409,8 @@ class Px4Link(Link):
             return
         with self._lock:
             self._phase = "stopping"
-            hb, sample = self._hb, self._latest
+            hb = self._hb
+        sample = self._sample()
         if hb is None or not hb.armed:
             return
         on_ground = False
@@ -434,9 +448,9 @@ class Px4Link(Link):
 
     # -- reporting -----------------------------------------------------------
     def health(self) -> dict:
-        now = time.monotonic()
         with self._lock:
-            times, sample, hb = list(self._state_times), self._latest, self._hb
+            times, hb = list(self._state_times), self._hb
+        sample = self._sample()
         hz = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else 0.0
         out: dict = {"state_hz": hz, "mode": px4_mode_name(hb.custom_mode) if hb else "-",
                      "armed": "yes" if hb and hb.armed else "no", "clipped": self.clipped}

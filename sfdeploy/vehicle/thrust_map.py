@@ -28,7 +28,7 @@ KINDS = ("simpleflight", "quadratic_pwm", "cubic_vmotor", "px4_curve")
 
 def px4_thrust_curve(c: torch.Tensor, fac: float) -> torch.Tensor:
     """PX4's thrust model: relative thrust F c^2 + (1 - F) c (0..1) of motor output c (0..1), F = THR_MDL_FAC."""
-    return fac * c * c + (1.0 - fac) * c
+    return torch.addcmul((1.0 - fac) * c, c, c, value=fac)
 
 
 def px4_thrust_curve_inverse(rel: torch.Tensor, fac: float) -> torch.Tensor:
@@ -36,7 +36,8 @@ def px4_thrust_curve_inverse(rel: torch.Tensor, fac: float) -> torch.Tensor:
     rel = torch.as_tensor(rel).clamp(0.0, 1.0)
     if fac == 0.0:
         return rel
-    return ((((1.0 - fac) ** 2 + 4.0 * fac * rel).sqrt() - (1.0 - fac)) / (2.0 * fac)).clamp(0.0, 1.0)
+    root = torch.add(torch.full_like(rel, (1.0 - fac) ** 2), rel, alpha=4.0 * fac).sqrt()
+    return torch.add(root, -(1.0 - fac)).mul(0.5 / fac).clamp(0.0, 1.0)
 
 
 @dataclass(frozen=True)
