@@ -36,9 +36,14 @@ def plot_path(t: np.ndarray, pos: np.ndarray, ref: np.ndarray, out: str | Path, 
     ax1.set_xlabel("t [s]")
     ax1.set_ylabel("x-y error [cm]")
     ax1.grid(alpha=0.3)
+    return save_figure(fig, out)
+
+
+def save_figure(fig, out: str | Path, dpi: int = 110) -> Path:
+    """Lay out, write (creating the folder) and close a matplotlib figure; returns the path."""
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    fig.savefig(out, dpi=dpi)
+    _pyplot().close(fig)
     return out

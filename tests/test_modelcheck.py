@@ -108,7 +108,7 @@ def test_real_flights_velocity_drag_first_for_the_horizontal_residual(imrclab, f
 def test_failed_rpm_sensor_is_replaced_and_reported(imrclab):
     vehicle, flights = imrclab
     report = model_check(flights / "jana24.usd", vehicle)
-    assert any("speed sensor reads implausibly low" in n for n in report.notes)
+    assert any("speed sensor of log motor 1 (rotor 4) reads implausibly low" in n for n in report.notes)
     assert report.k_f.values["k_f scale"][0] == pytest.approx(1.0, abs=0.08)
 
 

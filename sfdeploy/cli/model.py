@@ -9,7 +9,7 @@ from pathlib import Path
 from rich.table import Table
 
 from ..errors import InputError
-from ..paths import resolve
+from ..paths import DEFAULT_VEHICLE, resolve
 from ..vehicle import save_vehicle
 from rich.console import Console
 
@@ -153,7 +153,7 @@ def _print_check(rep, args, vehicle) -> None:
     for ch, d in rep.one_step.items():
         t.add_row(ch, _unit(d["unit"]), _num(d["measured_rms"], d["unit"]), _num(d["residual_rms"], d["unit"]),
                   _num(d["residual_mean"], d["unit"]), f"{d['residual_rms_accel']:.3g} {d['accel_unit']}",
-                  f"{100 * d['explained']:.0f}%")
+                  f"{100 * d['explained']:.0f}%" if d["explained"] > -1 else "< -100%")
     console.print(t)
     ol = rep.open_loop
     console.print(f"Open-loop prediction over {ol.horizon:g} s ({ol.windows} starts): velocity error "
@@ -178,7 +178,7 @@ def _print_check(rep, args, vehicle) -> None:
     for col, just in (("#", "right"), ("effect", "left"), ("fitted (± 1σ)", "left"), ("on", "left"),
                       ("held-out", "right"), ("cut", "right"), ("ΔBIC", "right"), ("p", "right"),
                       ("sig.", "center")):
-        t.add_column(col, justify=just, no_wrap=col in ("effect", "on", "held-out", "p"))
+        t.add_column(col, justify=just, no_wrap=col in ("effect", "on", "held-out", "p"), overflow="fold")
     for i, r in enumerate(rep.ranking.results, 1):
         g = r.main_group
         unit = "N" if "force" in g else "N m"
@@ -200,14 +200,21 @@ def _print_check(rep, args, vehicle) -> None:
         console.print("[bold]No candidate effect is significant[/]: the model explains this log to within its noise.")
         return
     shows = rep.shows_in.get(top.name)
-    where = f"; in this log largest at {shows.describe()} ({shows.ratio:.1f}x its average)" if shows else ""
+    if shows is not None and shows.ratio >= 1.2:
+        where = f"; in this log largest at {shows.describe()} ({shows.ratio:.1f}x its average)"
+    else:
+        where = "; in this log about the same in every regime"
     console.print(f"[bold]Top candidate: {top.name}[/] ({_params_text(top.values)}) — {top.summary} "
                   f"({top.regime}{where}).")
     for rival in rep.ranking.rivals(top):
         console.print(f"[yellow]note:[/] {rival.name} explains this log almost as well (held-out score "
                       f"{rival.score:.0f} against {top.score:.0f}): the two are hard to tell apart here.")
-    out = Path(args.vehicle).with_name(f"{Path(args.vehicle).stem}_{top.name}.yaml")
-    console.print(f"next: sfdeploy model add {top.name} --log {args.log} --vehicle {args.vehicle} -o {out}")
+    given = Path(args.vehicle)
+    if args.vehicle == str(DEFAULT_VEHICLE):  # the shipped model: write the new one here, not into the repository
+        vehicle_arg, out = "", Path(f"{given.stem}_{top.name}.yaml")
+    else:
+        vehicle_arg, out = f" --vehicle {args.vehicle}", given.with_name(f"{given.stem}_{top.name}.yaml")
+    console.print(f"next: sfdeploy model add {top.name} --log {args.log}{vehicle_arg} -o {out}")
 
 
 # ---------------------------------------------------------------------------
@@ -254,7 +261,7 @@ def _print_add(res, args, vehicle, out: Path) -> None:
     console.print(f"[bold]model add {res.effect}[/] — fitted {res.chosen.label} on the first "
                   f"{100 * args.train_fraction:.0f}% of {Path(args.log).name}: {_params_text(fit.values)}")
     if len(res.variants) > 1:
-        console.print("variants (held-out error, noise units): " + ", ".join(
+        console.print("variants (held-out error, weighted sum of squares): " + ", ".join(
             f"{v.label} {v.heldout_sse:.0f}" for v in res.variants))
     t = Table(title="Held-out error before and after")
     for col in ("residual", "before", "after", "change"):

@@ -102,7 +102,8 @@ def _as_numbers(body: str, width: int) -> np.ndarray | None:
     is malformed (then the caller parses cell by cell to name the problem)."""
     if not body.strip():
         return None
-    body = re.sub(r"(?m)(?<=,)(?=,|$)|^(?=,)", "nan", body)
+    if ",," in body or ",\n" in body or "\n," in body or body.startswith(",") or body.endswith(","):
+        body = re.sub(r"(?m)(?<=,)(?=,|$)|^(?=,)", "nan", body)  # empty cells
     try:
         data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, dtype=np.float64)
     except ValueError:

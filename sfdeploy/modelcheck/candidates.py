@@ -5,27 +5,27 @@ evaluated by the same classes through :class:`~sfdeploy.modelcheck.replay.Replay
 fitted term means exactly what it means in the simulator. Each :class:`FitSpec` says which
 parameters are free and how they are scaled; all fits are bounded nonlinear least squares
 (``scipy.optimize.least_squares``) on block-averaged residuals, each channel weighted by
-its noise level (estimated from block-to-block differences, so a systematic error does not
-inflate it).
+the base model's residual RMS on the training part (:func:`channel_scales`), so every residual
+channel counts by how much of its own error a term removes.
 
 For each candidate: the fitted parameters with 1-sigma uncertainty (from the Jacobian at the
 solution), the training residual before and after, an F-test and the changes in AIC/BIC, and
 the held-out error before and after. A candidate is *significant* when its F-test p-value
 is below 0.01 divided by the number of candidates (Bonferroni), its BIC falls, and its
-held-out error falls by more than ln(n) per parameter (in noise units); candidates are ranked
+held-out error falls by more than ln(n) per parameter (in weighted units); candidates are ranked
 by that held-out score, so between two terms that explain the same the simpler one wins.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import optimize, stats
 
 from ..errors import InputError
-from ..sim.effects import EFFECTS, Effect, make_effect
+from ..sim.effects import EFFECTS, validate_effects
 from . import CANDIDATES
 from .replay import CHANNELS, GROUPS, Replay
 
@@ -117,8 +117,15 @@ def _asymmetry_spec(rotor_directions: tuple[int, ...]) -> FitSpec:
                    {"scale": [1.0] * 4})
 
 
-def fit_spec(name: str, rotor_directions: tuple[int, ...] = (-1, 1, -1, 1)) -> FitSpec:
-    """The fit specification of a candidate effect (or of ``k_f``)."""
+def _radius_bounded(spec: FitSpec, arm_length: float) -> FitSpec:
+    """ground_effect: a rotor is no larger than its arm (else a far-away "ground" fits a thrust scale)."""
+    return replace(spec, upper=np.minimum(spec.upper, arm_length / 0.01),
+                   start_grid=tuple(np.minimum(g, arm_length / 0.01) for g in spec.start_grid))
+
+
+def fit_spec(name: str, rotor_directions: tuple[int, ...] = (-1, 1, -1, 1), arm_length: float = 1.0) -> FitSpec:
+    """The fit specification of a candidate effect (or of ``k_f``) for a vehicle with these rotor spin
+    directions and arm length (m)."""
     if name == K_F:
         return FitSpec(K_F, ("k_f scale",), ("",), lambda v: np.array([(v.get("scale", 1.0) - 1.0) / 0.01]),
                        lambda u, v: {"scale": 1.0 + 0.01 * float(u[0])}, lambda v: np.array([v["scale"]]),
@@ -126,8 +133,9 @@ def fit_spec(name: str, rotor_directions: tuple[int, ...] = (-1, 1, -1, 1)) -> F
     specs = {
         "rotor_drag": lambda: _keyed(name, (("k_d", None),), (1e-6,), neutral={"k_d": 0.0}),
         "induced_inflow": lambda: _keyed(name, (("k_z", None),), (1e-6,), neutral={"k_z": 0.0}),
-        "ground_effect": lambda: _keyed(name, (("rotor_radius", None),), (0.01,), fixed={"ground_z": 0.0},
-                                        neutral={"rotor_radius": 1e-3}, grid=(np.array([0.01]), np.array([0.04]))),
+        "ground_effect": lambda: _radius_bounded(_keyed(name, (("rotor_radius", None),), (0.01,),
+                                                        fixed={"ground_z": 0.0}, neutral={"rotor_radius": 1e-3},
+                                                        grid=(np.array([0.01]), np.array([0.03]))), arm_length),
         "battery_sag": lambda: _keyed(name, (("exponent", None), ("v_nominal", None)), (1.0, 0.1),
                                       neutral={"exponent": 0.0}),
         "motor_asymmetry": lambda: _asymmetry_spec(rotor_directions),
@@ -200,6 +208,24 @@ def noise_levels(residual_blocks: np.ndarray) -> np.ndarray:
     return np.maximum(mad, floor)
 
 
+RESOLUTION = (1e-3, 1e-3)
+"""Smallest linear (m/s^2) and angular (rad/s^2) acceleration error worth explaining: far below any
+sensor's noise, far above float32 rounding (a noise-free simulated log is not a discovery)."""
+
+
+def channel_scales(residual_blocks: np.ndarray, mass: float, inertia_diag: np.ndarray) -> np.ndarray:
+    """(6,) the weight scale of each channel: the base model's residual RMS, at least the noise and
+    the :data:`RESOLUTION` (as force and torque for this mass (kg) and inertia (kg m^2)).
+
+    Weighting by the whole error rather than the noise alone keeps a channel that the model misses
+    badly for other reasons (on real logs often the torque) from drowning the others; on a log
+    whose residual is noise the two are the same.
+    """
+    rms = np.sqrt((residual_blocks ** 2).mean(axis=0))
+    floor = np.concatenate((np.full(3, mass * RESOLUTION[0]), np.asarray(inertia_diag) * RESOLUTION[1]))
+    return np.maximum(np.maximum(rms, noise_levels(residual_blocks)), floor)
+
+
 @dataclass
 class Term:
     """A term of the model being fitted: its spec and current parameter values."""
@@ -230,8 +256,7 @@ class Problem:
                 k_f_scale = term.values["scale"]
             else:
                 effects[term.spec.name] = term.values
-        built: list[Effect] = [make_effect(n, p) for n, p in effects.items()]
-        return self.replay.blocks(self.replay.wrench(built, k_f_scale))
+        return self.replay.blocks(self.replay.wrench(validate_effects(effects), k_f_scale))
 
 
 @dataclass
@@ -256,16 +281,14 @@ class FitResult:
     group_rms_after: dict
     channels: tuple[int, ...]
     contribution: np.ndarray  # (n_blocks, 6) change of the predicted wrench
-    group_gain: dict  # group -> held-out sum of squares removed, in noise units
+    group_gain: dict  # group -> held-out sum of squares removed, in weighted units
     significant: bool = False
     summary: str = ""
     regime: str = ""
-    note: str = ""
-    extra: dict = field(default_factory=dict)
 
     @property
     def val_reduction(self) -> float:
-        """Held-out weighted error removed, in noise units (sum of squares)."""
+        """Held-out weighted error removed, in weighted units (sum of squares)."""
         return self.val_sse_before - self.val_sse_after
 
     @property
@@ -276,7 +299,7 @@ class FitResult:
 
     @property
     def main_group(self) -> str:
-        """The residual group where this term removes the most held-out error (in noise units)."""
+        """The residual group where this term removes the most held-out error (in weighted units)."""
         mine = [g for g, ch in GROUPS.items() if set(ch) & set(self.channels)] or list(GROUPS)
         return max(mine, key=lambda g: self.group_gain[g])
 
@@ -295,13 +318,13 @@ class FitResult:
             "delta_aic": self.d_aic, "delta_bic": self.d_bic, "heldout_sse_before": self.val_sse_before,
             "heldout_sse_after": self.val_sse_after, "heldout_rms_before": self.group_rms_before,
             "heldout_rms_after": self.group_rms_after, "main_group": self.main_group,
-            "heldout_reduction": self.reduction(), "heldout_score": self.score, "significant": self.significant, "summary": self.summary,
-            "regime": self.regime, "note": self.note, **self.extra,
+            "heldout_reduction": self.reduction(), "heldout_score": self.score, "significant": self.significant,
+            "summary": self.summary, "regime": self.regime,
         }
 
 
 def _group_gain(before: np.ndarray, after: np.ndarray, sigma: np.ndarray) -> dict[str, float]:
-    """Per group, the sum of squares (in noise units) removed from ``before`` to ``after`` (n, 6)."""
+    """Per group, the sum of squares (in weighted units) removed from ``before`` to ``after`` (n, 6)."""
     b, a = (before / sigma) ** 2, (after / sigma) ** 2
     return {g: float(b[:, list(ch)].sum() - a[:, list(ch)].sum()) for g, ch in GROUPS.items()}
 
@@ -315,7 +338,6 @@ def group_rms(residual: np.ndarray) -> dict[str, float]:
 def fit_terms(problem: Problem, terms: list[Term], name: str | None = None, n_tests: int = 1) -> FitResult:
     """Fit the free terms jointly on the training blocks; statistics against the model without them."""
     free = [t for t in terms if t.free]
-    sizes = [t.spec.size for t in free]
     tr, va = problem.split.train, problem.split.val
     base_pred = problem.predict([t for t in terms if not t.free])
     channels = _channels(problem, terms, base_pred)
@@ -497,7 +519,7 @@ def rank_candidates(problem: Problem, candidates: tuple[str, ...] = CANDIDATES,
         if name in problem.base_effects:
             skipped[name] = "already in the model"
             continue
-        spec = fit_spec(name, replay.vehicle.rotor_directions)
+        spec = fit_spec(name, replay.vehicle.rotor_directions, replay.vehicle.arm_length)
         if spec.needs_motors and replay.inputs != "motors":
             skipped[name] = "rotor speeds are measured (a command delay does not change them)"
             continue

@@ -17,9 +17,10 @@ import numpy as np
 import torch
 
 from ..logs import FlightLog, read_any_log
+from ..sim.effects import validate_effects
 from ..vehicle import VehicleModel
-from .candidates import CANDIDATES, K_F, FitResult, Problem, Ranking, Split, Term, fit_spec, fit_terms, \
-    noise_levels, rank_candidates
+from .candidates import CANDIDATES, K_F, FitResult, Problem, Ranking, Split, Term, channel_scales, fit_spec, \
+    fit_terms, group_rms, rank_candidates
 from .regimes import RegimeBin, breakdown, regime_variables, where_it_shows, worst
 from .replay import CHANNEL_UNITS, CHANNELS, Measured, OpenLoop, Replay, measured_from_log, open_loop
 
@@ -41,7 +42,7 @@ class Options:
 
 @dataclass
 class Context:
-    """A log prepared for checking: the replay, the train/held-out split, the noise levels."""
+    """A log prepared for checking: the replay, the train/held-out split, the channel weight scales."""
 
     meas: Measured
     replay: Replay
@@ -66,7 +67,7 @@ def prepare(log: str | Path | FlightLog | Measured, vehicle: VehicleModel, optio
     effects = dict(vehicle.effects)
     problem = Problem(replay, split, np.ones(6), effects)
     base = problem.predict([])
-    sigma = noise_levels((problem.measured - base)[split.train])
+    sigma = channel_scales((problem.measured - base)[split.train], vehicle.mass, np.diag(np.asarray(vehicle.inertia)))
     problem.sigma = sigma
     return Context(meas, replay, split, sigma, problem, options)
 
@@ -172,7 +173,7 @@ def _model_check(log, vehicle: VehicleModel, options: Options, progress) -> Chec
     residual = problem.measured - base
     if progress:
         progress("open-loop prediction")
-    ol = open_loop(replay, _built(vehicle.effects), horizon=options.horizon, every=options.every)
+    ol = open_loop(replay, validate_effects(vehicle.effects), horizon=options.horizon, every=options.every)
     variables = regime_variables(replay)
     rows = breakdown(variables, residual)
     if progress:
@@ -181,8 +182,6 @@ def _model_check(log, vehicle: VehicleModel, options: Options, progress) -> Chec
     k_f = fit_terms(problem, [Term(spec, dict(spec.neutral))], name=K_F)
     ranking = rank_candidates(problem, options.candidates, progress=progress)
     shows = {r.name: where_it_shows(variables, r.contribution) for r in ranking.results}
-    from .candidates import group_rms
-
     times = replay.block_times
     return CheckReport(
         log=ctx.meas.name, vehicle=vehicle.name, inputs=replay.inputs, force_source=ctx.meas.force_source,
@@ -193,8 +192,3 @@ def _model_check(log, vehicle: VehicleModel, options: Options, progress) -> Chec
         ranking=ranking, shows_in=shows, residual=residual, block_times=times, variables=variables,
         train_end=float(times[split.train[-1]]) if len(split.train) else 0.0)
 
-
-def _built(effects: dict) -> list:
-    from ..sim.effects import make_effect
-
-    return [make_effect(n, p) for n, p in effects.items()]

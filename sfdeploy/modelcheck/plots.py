@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..plots import _pyplot
+from ..plots import _pyplot, save_figure
 from .regimes import LABELS, UNITS, bins
 from .replay import GROUPS
 
@@ -36,7 +36,7 @@ def plot_residual_time(times: np.ndarray, residuals: dict[str, np.ndarray], trai
     axes[0].legend(loc="upper right", fontsize=8, ncol=3)
     axes[0].set_title(title)
     axes[-1].set_xlabel("t [s]")
-    return _save(fig, plt, out)
+    return save_figure(fig, out, dpi=100)
 
 
 def plot_residual_regimes(variables: dict[str, np.ndarray], residual: np.ndarray, out: str | Path,
@@ -64,13 +64,5 @@ def plot_residual_regimes(variables: dict[str, np.ndarray], residual: np.ndarray
                 ax.set_ylabel(f"{group} [{_GROUP_UNITS[group]}]", fontsize=8)
     axes[0, -1].legend(loc="upper right", fontsize=7)
     fig.suptitle(title)
-    return _save(fig, plt, out)
+    return save_figure(fig, out, dpi=100)
 
-
-def _save(fig, plt, out: str | Path) -> Path:
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out

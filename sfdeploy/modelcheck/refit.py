@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import datetime
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from ..sim.effects import EFFECTS
+from ..sim.effects import EFFECTS, validate_effects
 from ..vehicle import ThrustMap, VehicleModel
 from .candidates import CANDIDATES, K_F, FitResult, Term, fit_spec, fit_terms, group_rms, start_values
 from .check import Context, Options, prepare, single_thread
@@ -29,7 +28,7 @@ PARSIMONY = 0.01
 
 @dataclass
 class Variant:
-    """One way of fitting: the result, and its held-out error over all channels (noise units)."""
+    """One way of fitting: the result, and its held-out error over all channels (weighted units)."""
 
     label: str
     fit: FitResult
@@ -71,7 +70,7 @@ class AddResult:
 
 
 def _heldout_sse(ctx: Context, fit: FitResult, base: np.ndarray) -> float:
-    """Held-out sum of squares over all channels, noise units, of the model with ``fit`` applied."""
+    """Held-out sum of squares over all channels, weighted units, of the model with ``fit`` applied."""
     va = ctx.split.val
     r = (ctx.problem.measured - base - fit.contribution)[va] / ctx.sigma
     return float((r ** 2).sum())
@@ -98,14 +97,15 @@ def _add_effect(log, vehicle: VehicleModel, effect: str, options: Options, joint
     base_effects = {k: v for k, v in vehicle.effects.items() if k != effect}
     work = vehicle.with_changes(effects=base_effects)
     ctx = prepare(log, work, options)
-    spec = fit_spec(effect, vehicle.rotor_directions)
+    spec = fit_spec(effect, vehicle.rotor_directions, vehicle.arm_length)
     if spec.needs_motors and ctx.replay.inputs != "motors":
         raise InputError(f"{effect}: the log's rotor speeds are measured, so a command delay does not change them; "
                          "use --inputs motors to fit it from the motor commands")
     start = dict(vehicle.effects[effect]) if effect in vehicle.effects else start_values(spec, ctx.replay)
     new = Term(spec, start)
     k_f = Term(fit_spec(K_F), {"scale": 1.0})
-    refit_existing = [Term(fit_spec(n, vehicle.rotor_directions), dict(p)) for n, p in base_effects.items()
+    refit_existing = [Term(fit_spec(n, vehicle.rotor_directions, vehicle.arm_length), dict(p))
+                      for n, p in base_effects.items()
                       if n in CANDIDATES and not fit_spec(n).needs_motors]
     plans = [("alone", [new])]
     if joint != "none":
@@ -142,17 +142,11 @@ def _add_effect(log, vehicle: VehicleModel, effect: str, options: Options, joint
     new_vehicle = _new_vehicle(vehicle, effect, after_effects, scale, chosen, before, after, ctx,
                                source or ctx.meas.name)
     held = ctx.replay.t.numpy() >= float(ctx.replay.block_times[va[0]]) if len(va) else None
-    ol_before = open_loop(ctx.replay, _build(base_effects), horizon=options.horizon, every=options.every, sel=held)
-    ol_after = open_loop(ctx.replay, _build(after_effects), k_f_scale=scale, horizon=options.horizon,
+    ol_before = open_loop(ctx.replay, validate_effects(base_effects), horizon=options.horizon, every=options.every, sel=held)
+    ol_after = open_loop(ctx.replay, validate_effects(after_effects), k_f_scale=scale, horizon=options.horizon,
                          every=options.every, sel=held)
     return AddResult(effect, chosen, variants, new_vehicle, before, after, ol_before, ol_after, ctx, scale,
                      problem.measured - pred_before, problem.measured - pred_after)
-
-
-def _build(effects: dict) -> list:
-    from ..sim.effects import make_effect
-
-    return [make_effect(n, p) for n, p in effects.items()]
 
 
 def battery_voltage_model(ctx: Context) -> dict:

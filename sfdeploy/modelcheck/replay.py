@@ -29,7 +29,7 @@ import torch
 from scipy.signal import lfilter
 
 from ..errors import InputError
-from ..frames import quat_integrate, quat_mul, quat_conj, quat_rotate, quat_rotate_inverse
+from ..frames import quat_conj, quat_integrate, quat_mul, quat_rotate, quat_rotate_inverse
 from ..logs.flight_log import FlightLog
 from ..sim.effects import BatterySag, Effect, EffectInputs, Latency, apply_effects
 from ..units import GRAVITY, rpm_to_rad_s
@@ -88,6 +88,12 @@ def _columns(log: FlightLog, names: tuple[str, ...]) -> np.ndarray | None:
     return log.stack(*names).astype(np.float64)
 
 
+def _previous(x: np.ndarray) -> np.ndarray:
+    """x shifted one sample later (row k holds x_{k-1}; row 0 keeps x_0): the state at the start of
+    the step that ends at sample k, which is what the simulator's forces see."""
+    return np.concatenate((x[:1], x[:-1]))
+
+
 def _backward_diff(x: np.ndarray, t: np.ndarray) -> np.ndarray:
     """(x_k - x_{k-1}) / (t_k - t_{k-1}); the first row is NaN."""
     out = np.full_like(x, np.nan)
@@ -130,18 +136,19 @@ def measured_from_log(log: FlightLog, vehicle: VehicleModel, name: str | None = 
         raise InputError(f"flight log {name}: no rotor speeds (rpm1..rpm4) and no motor commands "
                          "(m1..m4): nothing to replay through the model")
     if rpm is not None and motors is not None:
-        rpm = _repair_rpm(rpm, motors, t, vehicle, notes)
+        rpm = _repair_rpm(rpm, motors, t, vehicle, notes, order)
     if acc is not None:
         specific = acc
         source = "accelerometer"
     else:
         accel = _backward_diff(v, t)
         g = np.array([0.0, 0.0, -GRAVITY])
-        specific = quat_rotate_inverse(torch.as_tensor(q), torch.as_tensor(accel - g)).numpy()
+        specific = quat_rotate_inverse(torch.as_tensor(_previous(q)), torch.as_tensor(accel - g)).numpy()
         source = "differentiated velocity"
     J = np.asarray(vehicle.inertia, dtype=np.float64)
     w_dot = _backward_diff(w, t)
-    torque = w_dot @ J.T + np.cross(w, w @ J.T)
+    w_prev = _previous(w)
+    torque = w_dot @ J.T + np.cross(w_prev, w_prev @ J.T)
     force = vehicle.mass * specific
     used = [t[:, None], p, v, q, w, force, torque]
     used += [x for x in (rpm, motors) if x is not None]
@@ -179,8 +186,9 @@ def _motor_order(meta: dict, vehicle: VehicleModel, name: str) -> list[int]:
 
 
 def _repair_rpm(rpm: np.ndarray, motors: np.ndarray, t: np.ndarray, vehicle: VehicleModel,
-                notes: list[str]) -> np.ndarray:
-    """Replace failed rotor-speed channels by command -> speed estimates fitted on the healthy ones."""
+                notes: list[str], order: list[int]) -> np.ndarray:
+    """Replace failed rotor-speed channels by command -> speed estimates fitted on the healthy ones.
+    ``order[i]`` is the log's motor index of vehicle rotor i (for the notes)."""
     dt = float(np.median(np.diff(t)))
     a = min(1.0, dt / vehicle.motor_time_constant)
     lagged, _ = lfilter([a], [1.0, -(1.0 - a)], motors, axis=0, zi=(1.0 - a) * motors[:1])
@@ -200,7 +208,8 @@ def _repair_rpm(rpm: np.ndarray, motors: np.ndarray, t: np.ndarray, vehicle: Veh
     rpm = rpm.copy()
     for i in failed:
         rpm[:, i] = np.polyval(coef, lagged[:, i])
-        notes.append(f"rotor {i + 1} speed sensor reads implausibly low in {100 * low[i]:.0f}% of the flight: "
+        notes.append(f"the speed sensor of log motor {order[i] + 1} (rotor {i + 1}) reads implausibly low in "
+                     f"{100 * low[i]:.0f}% of the flight: "
                      f"replaced by its command through the other rotors' command -> speed map "
                      f"(RMS {fit_rms:.0f} rpm)")
     return rpm
@@ -259,7 +268,8 @@ class Replay:
         self.meas = meas
         self.inputs = inputs
         T = lambda a: torch.as_tensor(a, dtype=_DT)  # noqa: E731
-        self.p, self.v, self.q, self.w = T(meas.p), T(meas.v), T(meas.q), T(meas.w)
+        # the state at the start of each step (forces of sample k act on the state of sample k - 1)
+        self.p, self.v, self.q, self.w = (T(_previous(x)) for x in (meas.p, meas.v, meas.q, meas.w))
         self.v_body = quat_rotate_inverse(self.q, self.v)
         self.t = T(meas.t - meas.t[0])
         self.vbat = None if meas.vbat is None else T(meas.vbat)
@@ -427,22 +437,23 @@ def open_loop(replay: Replay, effects: list[Effect] = (), k_f_scale: float = 1.0
     g = torch.tensor([0.0, 0.0, -GRAVITY], dtype=_DT)
     m = replay.vehicle.mass
     s0 = torch.as_tensor(starts)
-    p, v, w, q = replay.p[s0].clone(), replay.v[s0].clone(), replay.w[s0].clone(), replay.q[s0].clone()
+    measured = {name: torch.as_tensor(getattr(meas, name), dtype=_DT) for name in ("p", "v", "q", "w")}
+    p, v, w, q = (measured[name][s0].clone() for name in ("p", "v", "w", "q"))
     tt = replay.t
     for j in range(steps):
-        k = s0 + j + 1
+        k = s0 + j + 1  # the step from sample k - 1 to k, with the rotor speeds of sample k
         h = (tt[k] - tt[k - 1]).unsqueeze(-1)
         force, torque = replay._forces(effects, rotor_all[k], k_f_scale, sel=k, p=p, v=v, w=w)
-        # the effect inputs use the measured attitude of row k; the step uses the attitude before it
-        accel = quat_rotate(replay.q[k - 1], force / m) + g
+        # velocity with the measured attitude at the start of the step (replay.q is shifted so)
+        accel = quat_rotate(replay.q[k], force / m) + g
         w_dot = (torque - torch.cross(w, w @ J.T, dim=-1)) @ J_inv.T
         v = v + accel * h
         p = p + v * h
         w = w + w_dot * h
         q = quat_integrate(q, w * h, 1.0)  # the rotation by w h (per-row step)
     end = s0 + steps
-    v_err = (v - replay.v[end]).numpy()
-    dq = quat_mul(quat_conj(replay.q[end]), q)
+    v_err = (v - measured["v"][end]).numpy()
+    dq = quat_mul(quat_conj(measured["q"][end]), q)
     att = np.degrees(2 * np.arccos(np.clip(np.abs(dq[:, 0].numpy()), 0.0, 1.0)))
     return OpenLoop(horizon=horizon, windows=len(starts), velocity_rms=np.sqrt((v_err ** 2).mean(axis=0)),
                     attitude_rms=float(np.sqrt((att ** 2).mean())), start_times=replay.t[s0].numpy(),

@@ -201,7 +201,9 @@ def simulate_logs(vehicle: VehicleModel, effects: dict, traj: Trajectory, second
     cmd = None
     for k in range(rows):
         if k % per_control == 0:
-            cmd = controller.act(_noisy_estimate(sim.state.clone(), noise, randn), traj, sim.t.clone())
+            # controllers run in float32 as on the vehicle; the simulation keeps float64 for clean logs
+            est = _noisy_estimate(sim.state.clone(), noise, randn).map(lambda x: x.float())
+            cmd = controller.act(est, traj, sim.t.float())
             cmd_thrust = collective_thrust_to_command(torch.nan_to_num(cmd.thrust).double(), vehicle, sim.state.vbat)
         sim.step(cmd_thrust, torch.nan_to_num(cmd.rates).double())
         s = sim.state
