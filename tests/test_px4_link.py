@@ -16,7 +16,7 @@ import torch
 from px4_helpers import AIR, Px4SimProcess, export_air_bundle, free_udp_port, start_fly
 
 from sfdeploy.control import PolicyController
-from sfdeploy.errors import LinkError
+from sfdeploy.errors import InputError, LinkError
 from sfdeploy.flight.safety import SafetyConfig
 from sfdeploy.flight.session import FlyOptions, fly
 from sfdeploy.frames import quat_from_euler, quat_to_rotmat
@@ -90,6 +90,15 @@ def test_offboard_refused_gives_a_clear_message_and_no_arming(peer, air):
     time.sleep(0.2)
     assert not p.status()["armed"]
     assert not any(t.startswith("command 400") for t in _texts(p))  # no arm command was ever sent
+
+
+def test_a_crazyflie_model_is_refused_before_anything_is_sent(vehicle, capsys):
+    with pytest.raises(InputError, match="crazyflie21_simpleflight is not a PX4 vehicle model"):
+        Px4Link("udpin:127.0.0.1:14540", vehicle)
+    from sfdeploy.cli.main import main
+
+    assert main(["fly", "--link", f"mavlink:udpin:127.0.0.1:{free_udp_port()}", "--no-plot"]) == 2
+    assert "error: vehicle crazyflie21_simpleflight is not a PX4 vehicle model" in capsys.readouterr().err
 
 
 def test_no_heartbeat_is_a_clear_link_error(air):

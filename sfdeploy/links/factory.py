@@ -26,5 +26,5 @@ def open_link(uri: str, *, vehicle: VehicleModel, calibration: VehicleModel | No
     if uri.startswith("mavlink:"):
         from ..px4.link import Px4Link
 
-        return Px4Link(uri.removeprefix("mavlink:"), vehicle)
+        return Px4Link(uri.removeprefix("mavlink:"), calibration or vehicle)
     raise InputError(f"--link {uri!r}: unknown link (use 'sim', radio://..., udp://... or mavlink:udpin:HOST:PORT)")

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..errors import LinkError
+from ..errors import InputError, LinkError
 from ..frames import flu_to_frd, frd_to_flu, state_ned_frd_to_enu_flu
 from ..links.base import Link, StateSample
 from ..types import CTBR, State
@@ -89,6 +89,10 @@ class Px4Link(Link):
 
     def __init__(self, uri: str, vehicle: VehicleModel, options: Px4LinkOptions | None = None,
                  thrust: Px4Thrust | None = None):
+        if vehicle.rate_controller.kind != "px4_rate":
+            raise InputError(f"vehicle {vehicle.name} is not a PX4 vehicle model (rate controller "
+                             f"{vehicle.rate_controller.kind}): give --vehicle calibration/air.yaml or a bundle from "
+                             "'sfdeploy export --platform air'")
         self.uri = uri
         self.vehicle = vehicle
         self.options = options or Px4LinkOptions()
