@@ -2,11 +2,17 @@
 
 Flights use :class:`PeerProcess`: the peer in a forked process, as ``sfdeploy sim-server``
 runs, so that its 500 Hz simulator does not share the flight loop's interpreter lock.
+Peers and flight loops run under SCHED_FIFO where the OS allows it (as the README advises for
+a busy host: ``chrt -f 10``); other jobs on a shared machine then cannot delay them by
+milliseconds. Without the permission they run as they are.
 """
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import multiprocessing
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -30,6 +36,28 @@ def start_peer(vehicle, seed: int = 0, **faults) -> SimCrazyflie:
     return SimCrazyflie(vehicle, port=0, seed=seed, faults=FaultConfig(**faults)).start()
 
 
+def try_realtime() -> int | None:
+    """Put the calling thread (and the threads it starts) under SCHED_FIFO priority 10 if permitted.
+
+    Returns the previous policy to restore, or None if it was not changed."""
+    try:
+        before = os.sched_getscheduler(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        return before
+    except (PermissionError, AttributeError, OSError):
+        return None
+
+
+@contextlib.contextmanager
+def realtime():
+    before = try_realtime()
+    try:
+        yield
+    finally:
+        if before is not None:
+            os.sched_setscheduler(0, before, os.sched_param(0))
+
+
 @dataclass
 class PeerReport:
     """What a peer process saw: events (time.time(), name), counters, largest thrust, motors now."""
@@ -51,7 +79,9 @@ def _report(peer: SimCrazyflie) -> PeerReport:
 
 
 def _serve(conn, vehicle, seed: int, rate_hz: float, faults: dict) -> None:
+    gc.freeze()  # the forked child inherits the test process's heap: keep the collector from walking it
     torch.set_num_threads(1)
+    try_realtime()
     peer = SimCrazyflie(vehicle, port=0, seed=seed, faults=FaultConfig(**faults), dt=1.0 / rate_hz).start()
     conn.send(peer.uri)
     while True:
@@ -129,8 +159,15 @@ def fly_over_peer(peer: SimCrazyflie, vehicle, controller, tmp_path: Path, cache
     link = CrazyflieLink(peer.uri, vehicle, cache_dir=cache_dir, **link_options)
     ticks = Ticks()
     safety = safety or SafetyConfig(battery_range=vehicle.battery_range)
-    summary = fly(link, controller, make_trajectory("figure8", speed, laps=laps),
-                  FlyOptions(out_dir=tmp_path, name="flight", plot=False), safety, {"test": True}, on_tick=ticks)
+    gc.collect()
+    gc.freeze()  # a test process holds far more objects than `sfdeploy fly`: no long collections mid-flight
+    try:
+        with realtime():
+            summary = fly(link, controller, make_trajectory("figure8", speed, laps=laps),
+                          FlyOptions(out_dir=tmp_path, name="flight", plot=False), safety, {"test": True},
+                          on_tick=ticks)
+    finally:
+        gc.unfreeze()
     return summary, link, ticks
 
 

@@ -1,8 +1,8 @@
 """Flights with the released policy over real cflib against the simulated Crazyflie, faults and safety stops.
 
 The two acceptance flights (over `sfdeploy sim-server`, and with 5 % loss) run the peer's firmware rate
-loop at 500 Hz, which takes about 40 % of a core; on an overloaded host the peer falls behind wall-clock
-time (its real-time factor is in the failure message). The fault and safety-stop tests are about the
+loop at 500 Hz, which takes about 30 % of a core; on an overloaded host without SCHED_FIFO (see
+radio_helpers) the peer falls behind wall-clock time (its real-time factor is in the failure message). The fault and safety-stop tests are about the
 link and the monitor, not the rate loop: their peers run it at 100 Hz (as SimpleFlight trained), a fifth
 of the CPU.
 """
@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 import torch
-from radio_helpers import Inject, PeerProcess, fly_over_peer, leftover_threads
+from radio_helpers import Inject, PeerProcess, fly_over_peer, leftover_threads, try_realtime
 
 from sfdeploy.control import PolicyController
 from sfdeploy.flight.safety import SafetyConfig
@@ -56,7 +56,7 @@ def _free_port() -> int:
 
 def _sfdeploy(*args: str, **kw) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "sfdeploy.cli.main", *args], capture_output=True, text=True,
-                          timeout=120, **kw)
+                          timeout=120, preexec_fn=try_realtime, **kw)
 
 
 def _assert_safe_stop(summary, link, peer, ticks, reason: str, stop_reaches_peer: bool = True):
@@ -82,7 +82,8 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
     port = _free_port()
     env = {**os.environ, "SFDEPLOY_CACHE": str(tmp_path / "cache")}
     server = subprocess.Popen([sys.executable, "-m", "sfdeploy.cli.main", "sim-server", "--port", str(port), "--quiet"],
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                              preexec_fn=try_realtime)
     try:
         assert "sim-server: simulated Crazyflie" in server.stdout.readline()
         udp = _sfdeploy("fly", "--traj", "figure8", "--laps", "1", "--link", f"udp://127.0.0.1:{port}", "--json",

@@ -90,7 +90,7 @@ def test_firmware_push_pull_diff(peer, capsys, tmp_path):
     assert pulled.values["pid_rate.roll_kp"] == 250.0 and pulled.values["pid_rate.yaw_ki"] == pytest.approx(16.7)
 
 
-def _rate_response(peer, link, rates, vehicle, duration=0.15):
+def _rate_response(peer, link, rates, vehicle, duration=0.25):
     """Hover the peer's vehicle at 1 m, command body ``rates`` (rad/s FLU) for ``duration`` s; mean true rate."""
     peer.reset_vehicle((0.0, 0.0, 1.0), hover=True)
     time.sleep(0.01)
@@ -101,7 +101,7 @@ def _rate_response(peer, link, rates, vehicle, duration=0.15):
         link.send(cmd)
         time.sleep(0.01)
         samples.append(peer.rt.snapshot().state.w[0].clone())
-    return torch.stack(samples[len(samples) // 2:]).mean(0), link.read_state().state.w[0]
+    return torch.stack(samples[-len(samples) // 3:]).mean(0), link.read_state().state.w[0]
 
 
 def test_ctbr_rate_round_trip_through_cflib_and_the_peer(peer, vehicle, tmp_path):
@@ -114,7 +114,7 @@ def test_ctbr_rate_round_trip_through_cflib_and_the_peer(peer, vehicle, tmp_path
                 want = [0.0, 0.0, 0.0]
                 want[axis] = sign * 1.0
                 true_w, logged_w = _rate_response(peer, link, want, vehicle)
-                assert true_w[axis] == pytest.approx(want[axis], abs=0.2), (axis, sign, true_w)  # yaw overshoots a little
+                assert true_w[axis] == pytest.approx(want[axis], abs=0.15), (axis, sign, true_w)
                 others = [i for i in range(3) if i != axis]
                 assert true_w[others].abs().max() < 0.1
                 assert logged_w[axis] == pytest.approx(want[axis], abs=0.25)  # gyro over the log, FP16
