@@ -2,7 +2,10 @@
 
 Cases: figure-eight slow/normal/fast, polynomial, pentagram slow/fast, zigzag.
 Periodic references are scored lap by lap after the first lap (each lap one
-trial); random ones over several seeds (each seed one trial, flown in one batch).
+trial); random ones over several seeds (each seed one trial). All cases fly
+side by side in one batched simulator (each env on its own reference, scored
+over its own case's duration): a batch of 15 costs about what a batch of one
+does, so this is several times faster than flying the cases one after another.
 A controller's CTBR command is turned into the firmware command with the
 ``calibration`` model (what the pilot believes) and flown on ``vehicle``
 (what really flies), optionally with physical effects switched on.
@@ -19,7 +22,7 @@ import torch
 from .control.base import Controller
 from .metrics import Summary, TrialMetrics, summarize, trial_metrics
 from .sim import Simulator
-from .trajectories import Trajectory, make_trajectory
+from .trajectories import Stacked, Trajectory, make_trajectory
 from .vehicle import VehicleModel
 from .vehicle.commands import collective_thrust_to_command
 
@@ -58,8 +61,9 @@ class Rollout:
 
 def rollout(controller: Controller, vehicle: VehicleModel, traj: Trajectory, *, calibration: VehicleModel | None = None,
             effects: dict | None = None, device: str = "cpu", seed: int = 0, period: float = 0.01,
-            rate_hz: float | None = None) -> Rollout:
-    """Fly ``traj`` (batch B) from a hover at its start; non-finite commands count as a crash (NaN position)."""
+            rate_hz: float | None = None, on_step: Callable[[int], None] | None = None) -> Rollout:
+    """Fly ``traj`` (batch B) from a hover at its start; non-finite commands count as a crash (NaN position
+    from the next step on). ``on_step(k)`` is called after step k."""
     calibration = calibration or vehicle
     B = traj.batch_size
     sim = Simulator(vehicle, B, device=device, effects=effects, seed=seed, dt=period, rate_hz=rate_hz)
@@ -69,15 +73,17 @@ def rollout(controller: Controller, vehicle: VehicleModel, traj: Trajectory, *, 
     ts = torch.arange(n, dtype=torch.float64) * period
     ref = traj.position(ts.expand(B, n))
     pos = torch.empty(B, n, 3)
-    dead = torch.zeros(B, dtype=torch.bool)
+    died = torch.full((B,), n, dtype=torch.long)  # first step with a non-finite command
     for k in range(n):
         state = sim.observe()
-        pos[:, k] = torch.where(dead.unsqueeze(-1), torch.nan, state.p.cpu())
+        pos[:, k] = state.p
         cmd = controller.act(state, traj, ts[k].expand(B).to(device))
-        bad = ~cmd.is_finite().cpu()
-        dead |= bad
+        died = torch.where(cmd.is_finite().cpu() | (died < k), died, k)
         thrust = collective_thrust_to_command(torch.nan_to_num(cmd.thrust), calibration, sim.state.vbat)
         sim.step(thrust, torch.nan_to_num(cmd.rates))
+        if on_step is not None:
+            on_step(k)
+    pos[torch.arange(n) > died.unsqueeze(-1)] = torch.nan
     return Rollout(ts.numpy(), pos.numpy(), ref.numpy())
 
 
@@ -107,14 +113,28 @@ def score_case(case: Case, traj: Trajectory, ro: Rollout) -> CaseResult:
 def evaluate(controller: Controller, vehicle: VehicleModel, cases: tuple[Case, ...] = BENCHMARK, *,
              calibration: VehicleModel | None = None, effects: dict | None = None, device: str = "cpu",
              seed: int = 0, progress: Callable[[str], None] | None = None) -> list[CaseResult]:
-    """Fly every case and score it."""
-    results = []
-    for case in cases:
-        if progress is not None:
-            progress(case.label)
-        random = case.trajectory in ("zigzag", "polynomial")
-        traj = make_trajectory(case.trajectory, case.speed, laps=case.laps, duration=case.duration,
-                               batch_size=case.seeds if random else 1, seed=seed)
-        ro = rollout(controller, vehicle, traj, calibration=calibration, effects=effects, device=device, seed=seed)
-        results.append(score_case(case, traj, ro))
+    """Fly every case (all in one batch) and score it; ``progress(label)`` is called as each case's time is up."""
+    trajs = [make_trajectory(case.trajectory, case.speed, laps=case.laps, duration=case.duration,
+                             batch_size=case.seeds if case.trajectory in ("zigzag", "polynomial") else 1, seed=seed)
+             for case in cases]
+    period = 0.01
+    steps = [int(round(traj.duration / period)) for traj in trajs]
+
+    def on_step(k: int) -> None:
+        for case, n in zip(cases, steps):
+            if n == k + 1 and progress is not None:
+                progress(case.label)
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a batch of ~15: more threads only add synchronisation (3-6x slower on 2 cores)
+    try:
+        ro = rollout(controller, vehicle, Stacked(trajs), calibration=calibration, effects=effects, device=device,
+                     seed=seed, period=period, on_step=on_step)
+    finally:
+        torch.set_num_threads(threads)
+    results, row = [], 0
+    for case, traj, n in zip(cases, trajs, steps):
+        rows = slice(row, row + traj.batch_size)
+        row += traj.batch_size
+        results.append(score_case(case, traj, Rollout(ro.t[:n], ro.pos[rows, :n], ro.ref[rows, :n])))
     return results

@@ -1,5 +1,7 @@
 """A learned policy as a controller: observation -> network -> action scaling -> CTBR."""
 
+import warnings
+
 import torch
 
 from ..policy.export import LoadedPolicy
@@ -9,7 +11,11 @@ from ..types import CTBR, State
 
 
 class PolicyController:
-    """Runs a loaded policy (TorchScript or eager) under its own metadata."""
+    """Runs a loaded policy (TorchScript or eager) under its own metadata.
+
+    A TorchScript actor is frozen (weights become constants of the graph) for inference: the same
+    arithmetic with less interpreter work per call, which matters at a batch of one.
+    """
 
     def __init__(self, policy: LoadedPolicy):
         self.policy = policy
@@ -17,11 +23,23 @@ class PolicyController:
         self.name = self.meta.name
         self.control_period = self.meta.control_period
         self.device = next(policy.module.parameters()).device
+        self.module = _frozen(policy.module)
 
     def reset(self, batch_size: int) -> None:
         """The SimpleFlight actor is stateless."""
 
     @torch.inference_mode()
     def act(self, state: State, traj: Trajectory, t: torch.Tensor) -> CTBR:
-        obs = observe(self.meta.observation, state.to(self.device), traj, t.to(self.device))
-        return self.meta.action.to_ctbr(self.policy.module(obs))
+        if state.p.device != self.device:
+            state, t = state.to(self.device), t.to(self.device)
+        obs = observe(self.meta.observation, state, traj, t)
+        return self.meta.action.to_ctbr(self.module(obs))
+
+
+def _frozen(module: torch.nn.Module) -> torch.nn.Module:
+    """``torch.jit.freeze`` of a TorchScript module (eval mode); other modules as they are."""
+    if not isinstance(module, torch.jit.ScriptModule):
+        return module
+    with warnings.catch_warnings():  # TorchScript is deprecated in torch 2.10+, but it is what deployment uses
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return torch.jit.freeze(module.eval())

@@ -59,14 +59,16 @@ class FlightResult:
     error: BaseException | None = None  # an unexpected exception, after the vehicle was stopped
 
 
-def _row(t: float, sample: StateSample, ref: torch.Tensor, cmd: CTBR) -> dict[str, float]:
+_ROW_VALUES = ("x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz",
+               "cmd_thrust", "cmd_wx", "cmd_wy", "cmd_wz")
+
+
+def _row(t: float, sample: StateSample, ref: list[float], cmd: CTBR) -> dict[str, float]:
+    """One flight-log row: state, reference (x, y, z) and command, then the link's extra columns."""
     s = sample.state
-    p, v, q, w = s.p[0].tolist(), s.v[0].tolist(), s.q[0].tolist(), s.w[0].tolist()
-    r = ref.tolist()
-    c = cmd.as_tensor()[0].tolist()
-    row = dict(t=t, x=p[0], y=p[1], z=p[2], vx=v[0], vy=v[1], vz=v[2], qw=q[0], qx=q[1], qy=q[2], qz=q[3],
-               wx=w[0], wy=w[1], wz=w[2], ref_x=r[0], ref_y=r[1], ref_z=r[2],
-               cmd_thrust=c[0], cmd_wx=c[1], cmd_wy=c[2], cmd_wz=c[3], t_host=sample.t_host, t_vehicle=sample.t_vehicle)
+    values = torch.cat((s.p[0], s.v[0], s.q[0], s.w[0], cmd.thrust[:1].to(s.p.dtype), cmd.rates[0].to(s.p.dtype)))
+    row = dict(zip(_ROW_VALUES, values.tolist()), t=t, ref_x=ref[0], ref_y=ref[1], ref_z=ref[2],
+               t_host=sample.t_host, t_vehicle=sample.t_vehicle)
     row.update(sample.extras)
     return row
 
@@ -81,6 +83,8 @@ def run_flight(link: Link, controller: Controller, plan: FlightPlan, writer: Fli
     stats = LoopStats()
     steps = 0
     n_steps = int(math.ceil(plan.duration / period - 1e-9))
+    times = torch.arange(n_steps, dtype=torch.float64) * period  # plan time of each period, s
+    refs = plan.position(times.unsqueeze(0))[0].tolist()  # the reference of every period, for the log
     reason, completed, error = "plan complete", False, None
     try:
         if connect:
@@ -96,11 +100,11 @@ def run_flight(link: Link, controller: Controller, plan: FlightPlan, writer: Fli
             t = k * period
             sample = link.read_state()
             monitor.check_state(sample, now - t0)
-            cmd = controller.act(sample.state, plan, torch.tensor([t], dtype=torch.float64))
+            cmd = controller.act(sample.state, plan, times[k:k + 1])
             monitor.check_command(cmd)
             link.send(cmd)
             stats.latencies.append(time.perf_counter() - now)
-            writer.write(_row(t, sample, plan.position(torch.tensor([t]))[0], cmd))
+            writer.write(_row(t, sample, refs[k], cmd))
             steps = k + 1
             if on_tick is not None:
                 on_tick(k, t, link, stats)

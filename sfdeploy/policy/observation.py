@@ -11,11 +11,12 @@ The critic additionally sees t / episode_length repeated 4 times. With ``time_re
 times, appended last, where t is the trajectory time.
 """
 
+import functools
 from dataclasses import asdict, dataclass
 
 import torch
 
-from ..frames import quat_to_rotmat
+from ..frames import quat_body_axes
 from ..trajectories import Trajectory
 from ..types import State
 
@@ -59,8 +60,13 @@ class ObservationSpec:
 
 def future_times(spec: ObservationSpec, t: torch.Tensor) -> torch.Tensor:
     """(B, K) times at which the reference is sampled, s."""
-    offsets = torch.arange(spec.future_points, dtype=torch.float64, device=t.device) * spec.future_spacing
-    return t.to(torch.float64).unsqueeze(-1) + offsets
+    return t.to(torch.float64).unsqueeze(-1) + _future_offsets(spec.future_points, spec.future_spacing, t.device)
+
+
+@functools.lru_cache(maxsize=16)
+def _future_offsets(points: int, spacing: float, device: torch.device) -> torch.Tensor:
+    """(K,) offsets i * spacing s, float64 (cached: the observation is built every control period)."""
+    return torch.arange(points, dtype=torch.float64, device=device) * spacing
 
 
 def build_observation(spec: ObservationSpec, state: State, ref_future: torch.Tensor,
@@ -69,7 +75,7 @@ def build_observation(spec: ObservationSpec, state: State, ref_future: torch.Ten
     ``t`` (B,) s is needed only when ``spec.time_repeat`` > 0."""
     rpos = (ref_future.to(state.p.dtype) - state.p.unsqueeze(1)).flatten(1)
     if spec.attitude == "rotmat":
-        att = quat_to_rotmat(state.q).transpose(-1, -2).flatten(1)  # rows of R^T = columns of R
+        att = quat_body_axes(state.q).flatten(1)  # body x, y, z axes in world = the columns of R
     else:
         att = state.q
     if not spec.time_repeat:

@@ -37,7 +37,7 @@ from ..errors import InputError
 from ..frames import quat_integrate, quat_rotate, quat_rotate_inverse
 from ..types import State
 from ..vehicle import VehicleModel
-from .effects import BatterySag, Effect, EffectInputs, Latency, StateNoise, make_effect
+from .effects import BatterySag, Effect, EffectInputs, Latency, StateNoise, apply_effects, make_effect
 from .rate_control import make_rate_controller
 
 PARAMS = ("mass", "inertia", "k_f", "motor_tau_up", "motor_tau_down")
@@ -231,11 +231,11 @@ class Simulator:
         """
         p, q, v, w, rotor = (x.T for x in state[:5])
         vbat, t = state[5:]
-        cmd = torch.cat((thrust_command.unsqueeze(0), rate_setpoint.T)).to(self.dtype)  # (4, B)
-        if cmd_queue is not None:
-            cmd_queue = torch.cat((cmd_queue[1:], cmd.unsqueeze(0)))
-            cmd = cmd_queue[0]
-        thrust_cmd, rate_sp = cmd[0], cmd[1:].T
+        thrust_cmd, rate_sp = thrust_command.to(self.dtype), rate_setpoint.to(self.dtype)
+        if cmd_queue is not None:  # the command that reaches the vehicle now is the oldest in flight
+            cmd = torch.cat((thrust_cmd.unsqueeze(0), rate_sp.T)).unsqueeze(0)  # (1, 4, B)
+            cmd_queue = torch.cat((cmd_queue[1:], cmd))
+            thrust_cmd, rate_sp = cmd_queue[0, 0], cmd_queue[0, 1:].T
         for _ in range(self.rate_ticks):
             motors, ctrl_state = self.controller(ctrl_state, thrust_cmd, rate_sp, w.T, self.dt_rate)
             motors = motors.T
@@ -261,20 +261,18 @@ class Simulator:
         omega2 = rotor * rotor
         thrust = self._k_f_row * omega2  # (4, B) N
         drag = self._omega2_to_wrench @ omega2
-        force_body = force_world = torque = None
         if self._force_effects:
             x = self._effect_inputs(p, q, v, w, rotor, vbat, t, thrust)
             if self._battery is not None:
                 vbat = self._battery.voltage(x, self.vehicle.motor_thrust_max())
                 x.vbat = vbat
-            force_body, force_world, thrust, torque = self._effect_contributions(x, thrust)
+            force_body, force_world, thrust, torque_effects = (
+                y.T for y in apply_effects(self._force_effects, x, thrust.T, torch.zeros_like(x.w)))
         # body torque, then the specific force in the body frame: thrust along +z plus effect forces
-        torque_rotors, f_body = torch.addmm(drag, self._thrust_to_wrench, thrust).split_with_sizes((3, 3))
-        torque = torque_rotors if torque is None else torque_rotors + torque
-        if force_body is not None:
-            f_body = f_body + force_body
-        if force_world is not None:
-            f_body = f_body + quat_rotate_inverse(q, force_world, dim=0)
+        torque, f_body = torch.addmm(drag, self._thrust_to_wrench, thrust).split_with_sizes((3, 3))
+        if self._force_effects:
+            torque = torque + torque_effects
+            f_body = f_body + force_body + quat_rotate_inverse(q, force_world, dim=0)
         specific_force = f_body * self._inv_mass
         accel = quat_rotate(q, specific_force, dim=0) + self._gravity
         if self._diagonal:
@@ -294,23 +292,6 @@ class Simulator:
             v = torch.where(on_ground, self._zero, v)
             w = torch.where(on_ground, self._zero, w)
         return p, q, v, w, vbat, specific_force
-
-    def _effect_contributions(self, x: EffectInputs, thrust: torch.Tensor):
-        """The effects' terms (given as (B, n)), component-major: body and world forces and torque (3, B; None
-        where no effect contributes) and the per-motor thrust (4, B) they change."""
-        force_body = force_world = torque = None
-        for e in self._force_effects:
-            if (k := e.thrust_scale(x)) is not None:
-                thrust = thrust * k.T
-            if (a := e.thrust_add(x)) is not None:
-                thrust = thrust + a.T
-            if (f := e.force_body(x)) is not None:
-                force_body = f.T if force_body is None else force_body + f.T
-            if (f := e.force_world(x)) is not None:
-                force_world = f.T if force_world is None else force_world + f.T
-            if (m := e.torque_body(x)) is not None:
-                torque = m.T if torque is None else torque + m.T
-        return force_body, force_world, thrust, torque
 
     # -- what sensors and estimators see ------------------------------------
     def observe(self) -> State:

@@ -7,6 +7,8 @@ start of the trajectory; every trajectory here starts at its ``start`` point.
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 
@@ -23,20 +25,40 @@ class Trajectory:
 
     def velocity(self, t: torch.Tensor, h: float = 1e-3) -> torch.Tensor:
         """m/s, central differences of :meth:`position`."""
-        return (self.position(t + h) - self.position(t - h)) / (2 * h)
+        ahead, behind = self._positions_around(t, (h, -h))
+        return (ahead - behind) / (2 * h)
 
     def acceleration(self, t: torch.Tensor, h: float = 1e-2) -> torch.Tensor:
         """m/s^2, central second differences of :meth:`position`."""
-        return (self.position(t + h) - 2 * self.position(t) + self.position(t - h)) / (h * h)
+        ahead, here, behind = self._positions_around(t, (h, 0.0, -h))
+        return (ahead - 2 * here + behind) / (h * h)
+
+    def _positions_around(self, t: torch.Tensor, offsets: tuple[float, ...]) -> tuple[torch.Tensor, ...]:
+        """position(t + o) for each offset o, from one call to :meth:`position` (shapes as for ``t``)."""
+        tt, single = _as_batched(t, self.batch_size)
+        B, K = tt.shape
+        p = self.position((tt.unsqueeze(-1) + _offsets(offsets)).flatten(1))  # (B, K * n, 3)
+        p = p.reshape(B, K, len(offsets), 3)
+        return (p.squeeze(1) if single else p).unbind(-2)
 
     def start(self) -> torch.Tensor:
         """(B, 3) position at t = 0."""
         return self.position(torch.zeros(self.batch_size, dtype=torch.float64)).float()
 
+    def merged_with(self, other: "Trajectory") -> "Trajectory | None":
+        """One trajectory with this one's envs followed by ``other``'s, if the kind allows it (else None)."""
+        return None
+
+
+@functools.lru_cache(maxsize=8)
+def _offsets(offsets: tuple[float, ...]) -> torch.Tensor:
+    return torch.tensor(offsets, dtype=torch.float64)
+
 
 def _as_batched(t: torch.Tensor, batch: int) -> tuple[torch.Tensor, bool]:
     """t as (B, K) float64 and whether it was (B,)."""
-    t = torch.as_tensor(t, dtype=torch.float64)
+    if not (isinstance(t, torch.Tensor) and t.dtype == torch.float64):
+        t = torch.as_tensor(t, dtype=torch.float64)
     if t.dim() == 0:
         t = t.expand(batch)
     single = t.dim() == 1
@@ -52,28 +74,52 @@ class PiecewisePolynomial(Trajectory):
 
     knots: (B, A, N+1) segment start times (first is 0), coeffs: (B, A, N, d+1),
     A = 3 axes. Beyond the last knot the position holds the last segment's end value.
+    ``last_segment`` (B, A, 1), optional: the index of each row's last segment when rows have
+    fewer segments than N (the extra knots repeat the last one; see :meth:`merged_with`).
     """
 
-    def __init__(self, knots: torch.Tensor, coeffs: torch.Tensor, duration: float, name: str):
+    def __init__(self, knots: torch.Tensor, coeffs: torch.Tensor, duration: float, name: str,
+                 last_segment: torch.Tensor | None = None):
         self.knots = knots.double()
         self.coeffs = coeffs.double()
         self.batch_size = knots.shape[0]
         self.duration = duration
         self.name = name
+        B, A, N = self.coeffs.shape[:3]
+        self._last_segment = torch.full((B, A, 1), N - 1) if last_segment is None else last_segment
+        # for position(): segment ends to search, the time range, the powers of local time
+        self._ends = self.knots[..., 1:].contiguous()
+        self._t_min = torch.zeros((), dtype=torch.float64)
+        self._t_max = self.knots[..., -1:]
+        self._powers = torch.arange(self.coeffs.shape[-1], dtype=torch.float64)
 
     def position(self, t: torch.Tensor) -> torch.Tensor:
         tt, single = _as_batched(t, self.batch_size)  # (B, K)
         B, A, _ = self.knots.shape
-        N = self.coeffs.shape[2]
-        tq = tt.unsqueeze(1).expand(B, A, tt.shape[-1]).contiguous()  # (B, A, K)
-        tq = tq.clamp(min=0.0).minimum(self.knots[..., -1:])
-        seg = (torch.searchsorted(self.knots[..., 1:].contiguous(), tq, right=True)).clamp(max=N - 1)
+        tq = torch.clamp(tt.unsqueeze(1).expand(B, A, tt.shape[-1]), self._t_min, self._t_max)  # (B, A, K)
+        seg = torch.searchsorted(self._ends, tq, right=True).clamp_(max=self._last_segment)
         tau = tq - self.knots.gather(-1, seg)
         c = self.coeffs.gather(2, seg.unsqueeze(-1).expand(*seg.shape, self.coeffs.shape[-1]))  # (B, A, K, d+1)
-        out = torch.zeros_like(tau)
-        for k in range(c.shape[-1] - 1, -1, -1):
-            out = out * tau + c[..., k]
+        out = (c * tau.unsqueeze(-1).pow(self._powers)).sum(-1)  # sum_k c_k tau^k
         return _finish(out.transpose(1, 2), single)  # (B, K, A)
+
+    def merged_with(self, other: Trajectory) -> Trajectory | None:
+        """Any two merge: the shorter knot list is padded by repeating its last knot (never searched past,
+        thanks to ``last_segment``), the lower degree by zero coefficients (which add exactly nothing)."""
+        if not isinstance(other, PiecewisePolynomial):
+            return None
+        n = max(self.coeffs.shape[2], other.coeffs.shape[2])
+        d = max(self.coeffs.shape[3], other.coeffs.shape[3])
+
+        def padded(pp: PiecewisePolynomial) -> tuple[torch.Tensor, torch.Tensor]:
+            extra = n - pp.coeffs.shape[2]
+            knots = torch.cat((pp.knots, pp.knots[..., -1:].expand(-1, -1, extra)), dim=-1)
+            coeffs = torch.nn.functional.pad(pp.coeffs, (0, d - pp.coeffs.shape[3], 0, extra))
+            return knots, coeffs
+
+        (k1, c1), (k2, c2) = padded(self), padded(other)
+        return PiecewisePolynomial(torch.cat((k1, k2)), torch.cat((c1, c2)), max(self.duration, other.duration),
+                                   self.name, torch.cat((self._last_segment, other._last_segment)))
 
 
 def piecewise_linear(times: torch.Tensor, values: torch.Tensor, duration: float, name: str) -> PiecewisePolynomial:
@@ -82,3 +128,38 @@ def piecewise_linear(times: torch.Tensor, values: torch.Tensor, duration: float,
     slope = (values[..., 1:] - values[..., :-1]) / dt
     coeffs = torch.stack((values[..., :-1], slope), dim=-1)
     return PiecewisePolynomial(times, coeffs, duration, name)
+
+
+class Stacked(Trajectory):
+    """Several trajectories side by side in one batch: env rows in the order of ``parts``.
+
+    Lets differently shaped references fly in one batched simulator (the benchmark cases of
+    :func:`sfdeploy.evaluate.evaluate`); each part keeps its own position and derivatives.
+    """
+
+    def __init__(self, parts: list[Trajectory]):
+        self.parts: list[Trajectory] = []
+        for part in parts:  # neighbours of one kind merge into one batched part: fewer calls per step
+            merged = self.parts[-1].merged_with(part) if self.parts else None
+            if merged is None:
+                self.parts.append(part)
+            else:
+                self.parts[-1] = merged
+        self.sizes = [p.batch_size for p in self.parts]
+        self.batch_size = sum(self.sizes)
+        self.duration = max(p.duration for p in self.parts)
+        self.name = "+".join(p.name for p in parts)
+
+    def _each(self, method: str, t: torch.Tensor, *args) -> torch.Tensor:
+        tt, single = _as_batched(t, self.batch_size)
+        out = torch.cat([getattr(p, method)(x, *args) for p, x in zip(self.parts, tt.split(self.sizes))])
+        return out.squeeze(-2) if single else out
+
+    def position(self, t: torch.Tensor) -> torch.Tensor:
+        return self._each("position", t)
+
+    def velocity(self, t: torch.Tensor, *h: float) -> torch.Tensor:
+        return self._each("velocity", t, *h)
+
+    def acceleration(self, t: torch.Tensor, *h: float) -> torch.Tensor:
+        return self._each("acceleration", t, *h)

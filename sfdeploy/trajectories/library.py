@@ -35,26 +35,38 @@ class FigureEight(Trajectory):
         self.duration = period * laps
         self.batch_size = batch_size
         self.name = "figure8"
+        self._k: float | torch.Tensor = 2 * math.pi / period  # rad/s; (B, 1) when merged from several periods
 
     def position(self, t: torch.Tensor) -> torch.Tensor:
         tt, single = _as_batched(t, self.batch_size)
-        phase = 2 * math.pi * (tt + self.period / 4) / self.period
-        p = torch.stack((torch.cos(phase), torch.sin(phase) * torch.cos(phase), torch.full_like(phase, Z_HEIGHT)), -1)
+        phase = tt * self._k + math.pi / 2  # 2 pi (t + T/4) / T
+        c = torch.cos(phase)
+        p = torch.stack((c, torch.sin(phase) * c, torch.full_like(phase, Z_HEIGHT)), -1)
         return _finish(p, single)
 
     def velocity(self, t: torch.Tensor, h: float = 0.0) -> torch.Tensor:
         tt, single = _as_batched(t, self.batch_size)
-        k = 2 * math.pi / self.period
-        phase = k * (tt + self.period / 4)
+        k = self._k
+        phase = tt * k + math.pi / 2
         v = torch.stack((-k * torch.sin(phase), k * torch.cos(2 * phase), torch.zeros_like(phase)), -1)
         return _finish(v, single)
 
     def acceleration(self, t: torch.Tensor, h: float = 0.0) -> torch.Tensor:
         tt, single = _as_batched(t, self.batch_size)
-        k = 2 * math.pi / self.period
-        phase = k * (tt + self.period / 4)
+        k = self._k
+        phase = tt * k + math.pi / 2
         a = torch.stack((-k * k * torch.cos(phase), -2 * k * k * torch.sin(2 * phase), torch.zeros_like(phase)), -1)
         return _finish(a, single)
+
+    def merged_with(self, other: Trajectory) -> Trajectory | None:
+        """Figure-eights of any periods merge into one with a per-env period (no single lap time)."""
+        if not isinstance(other, FigureEight):
+            return None
+        merged = FigureEight(self.period, batch_size=self.batch_size + other.batch_size)
+        merged.duration, merged.lap_time = max(self.duration, other.duration), None
+        merged._k = torch.cat([torch.as_tensor(f._k, dtype=torch.float64).expand(f.batch_size, 1)
+                               for f in (self, other)])
+        return merged
 
 
 def pentagram(speed: float, laps: float = 1.0, batch_size: int = 1, radius: float = 0.7) -> PiecewisePolynomial:

@@ -41,6 +41,7 @@ class FlightPlan(Trajectory):
         self.name = track.name
         self.lap_time = track.lap_time
         start = track.start().double()
+        self._start = start.unsqueeze(1)  # (B, 1, 3)
         self.origin = start.clone() if origin is None else origin.double().reshape(-1, 3).expand_as(start)
         self.end_point = track.position(torch.full((self.batch_size,), track.duration)).double()
         self.land_point = self.end_point.clone()
@@ -68,13 +69,16 @@ class FlightPlan(Trajectory):
     def position(self, t: torch.Tensor) -> torch.Tensor:
         tt, single = _as_batched(t, self.batch_size)
         t0, t1 = self.track_window
-        start = self.track.start().double().unsqueeze(1)
-        take = self.origin.unsqueeze(1) + (start - self.origin.unsqueeze(1)) * min_jerk(
-            tt / max(self.takeoff_time, 1e-9)).unsqueeze(-1)
-        track = self.track.position((tt - t0).clamp(0.0, self.track.duration)).double()
         t2 = t1 + self.hover_time
-        land = self.end_point.unsqueeze(1) + (self.land_point - self.end_point).unsqueeze(1) * min_jerk(
-            (tt - t2) / max(self.land_time, 1e-9)).unsqueeze(-1)
-        out = torch.where((tt < self.takeoff_time).unsqueeze(-1), take, track)
-        out = torch.where((tt >= t2).unsqueeze(-1) & (self.land_time > 0), land, out)
+        out = self.track.position((tt - t0).clamp(0.0, self.track.duration)).double()
+        # the take-off and landing profiles only where some time falls into them
+        first, last = (float(x) for x in tt.aminmax())
+        if self.takeoff_time > 0 and first < self.takeoff_time:
+            take = self.origin.unsqueeze(1) + (self._start - self.origin.unsqueeze(1)) * min_jerk(
+                tt / self.takeoff_time).unsqueeze(-1)
+            out = torch.where((tt < self.takeoff_time).unsqueeze(-1), take, out)
+        if self.land_time > 0 and last >= t2:
+            land = self.end_point.unsqueeze(1) + (self.land_point - self.end_point).unsqueeze(1) * min_jerk(
+                (tt - t2) / self.land_time).unsqueeze(-1)
+            out = torch.where((tt >= t2).unsqueeze(-1), land, out)
         return _finish(out, single)
