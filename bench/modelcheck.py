@@ -7,10 +7,11 @@
    without it, `model add` of the top candidate: rank, parameter error, held-out error cut.
 3. No hidden effect, five seeds: the number of significant candidates.
 
-    python bench/modelcheck.py [--quick] [--write]
+    python bench/modelcheck.py [--quick] [--runtime-only] [--write]
 
-``--quick`` makes 12 s logs (a smoke run); ``--write`` puts the results into the ``## Model check
-runtime`` and ``## Model check hidden-effect runs`` sections of docs/benchmarks.md.
+``--quick`` makes 12 s logs (a smoke run), ``--runtime-only`` does part 1 only; ``--write`` puts the
+results into the ``## Model check runtime`` and ``## Model check hidden-effect runs`` sections of
+docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -88,6 +89,10 @@ def main() -> None:
                    f"|\n|---|---|---|---|\n| {cpu:.2f} | {wall:.2f} | {lib:.2f} | {load:.1f} |\n\nOn an idle machine "
                    f"the wall time is the CPU time; a load average above 2 means other jobs shared the two cores.")
         print(runtime)
+        if "--runtime-only" in sys.argv:
+            if "--write" in sys.argv:
+                write_section("Model check runtime", runtime)
+            return
         # 2. hidden effects
         rows = ["| effect | trajectory | ranked first | parameter error | held-out error cut (residual) |",
                 "|---|---|---|---|---|"]
@@ -102,7 +107,8 @@ def main() -> None:
             add = json.loads(sfdeploy("model", "add", rep["top_candidate"] or effect, "--log", str(log),
                                       "--inputs", inputs, "-o", str(d / f"{effect}.yaml"), "--json")[0])
             group = top["main_group"]
-            rows.append(f"| {effect} (`{spec(hidden)}`) | {traj} | {'yes' if rep['top_candidate'] == effect else 'no: ' + str(rep['top_candidate'])} "
+            how = "" if inputs == "auto" else f", `--inputs {inputs}`"
+            rows.append(f"| {effect} (`{spec(hidden)}`{how}) | {traj} | {'yes' if rep['top_candidate'] == effect else 'no: ' + str(rep['top_candidate'])} "
                         f"| {100 * err:.1f} % | {100 * add['heldout_reduction'][group]:.0f} % ({group}) |")
             print(rows[-1])
         # 3. false positives

@@ -173,3 +173,14 @@ def test_written_log_reads_back_identically(vehicle, tmp_path):
     assert back.meta["rate_hz"] == pytest.approx(RATE) and back.meta["hidden_effects"] == {}
     z = back["z"]
     assert z.min() < 0.04 and z.max() < 0.2  # hops stay near the ground
+
+
+def test_without_accelerometer_the_force_comes_from_the_velocity(vehicle):
+    tr = make_synth_trajectory("agile3d", 10.0, seed=4)
+    log = simulate_logs(vehicle, {"rotor_drag": {"k_d": 2.0e-6}}, tr, 10.0, rate_hz=100.0, seed=4)[0]
+    for c in ("ax", "ay", "az"):
+        del log.columns[c]
+    report = model_check(log, vehicle)
+    assert report.force_source == "differentiated velocity"
+    assert report.ranking.top.name == "rotor_drag"
+    assert report.ranking.top.params["rotor_drag"]["k_d"] == pytest.approx(2.0e-6, rel=0.1)

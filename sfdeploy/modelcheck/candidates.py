@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize, special
 
 from ..errors import InputError
 from ..sim.effects import EFFECTS, validate_effects
@@ -369,7 +369,9 @@ def fit_terms(problem: Problem, terms: list[Term], name: str | None = None, n_te
     u_start = starts[int(np.argmin(costs))]
     sol = optimize.least_squares(residual, u_start, bounds=(lower, upper), args=(tr,), x_scale=1.0,
                                  diff_step=1e-4, max_nfev=60 * (len(u0) + 1))
-    u = sol.x
+    # a variable pressed against a bound sits there (not a rounding-noise distance inside it)
+    near = 1e-5 * (upper - lower)
+    u = np.where(sol.x - lower < near, lower, np.where(upper - sol.x < near, upper, sol.x))
     fitted = unpack(u)
     pred = problem.predict(fitted)
     r_before = ((problem.measured - base_pred)[:, ch] * w)
@@ -380,7 +382,7 @@ def fit_terms(problem: Problem, terms: list[Term], name: str | None = None, n_te
     rss1 = float((r_after[tr] ** 2).sum())
     dof = max(n - p, 1)
     f_stat = max(rss0 - rss1, 0.0) / p / max(rss1 / dof, 1e-300)
-    p_value = float(stats.f.sf(f_stat, p, dof))
+    p_value = float(special.fdtrc(p, dof, f_stat))  # F-distribution survival function
     d_aic = n * np.log(max(rss1, 1e-300) / max(rss0, 1e-300)) + 2 * p
     d_bic = n * np.log(max(rss1, 1e-300) / max(rss0, 1e-300)) + p * np.log(n)
     # uncertainty: covariance of u from the Jacobian at the solution, propagated to the reported values

@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from scipy.signal import lfilter
 
 from ..errors import InputError
 from ..frames import quat_conj, quat_integrate, quat_mul, quat_rotate, quat_rotate_inverse
@@ -191,7 +190,7 @@ def _repair_rpm(rpm: np.ndarray, motors: np.ndarray, t: np.ndarray, vehicle: Veh
     ``order[i]`` is the log's motor index of vehicle rotor i (for the notes)."""
     dt = float(np.median(np.diff(t)))
     a = min(1.0, dt / vehicle.motor_time_constant)
-    lagged, _ = lfilter([a], [1.0, -(1.0 - a)], motors, axis=0, zi=(1.0 - a) * motors[:1])
+    lagged = first_order_lag(motors, a)
     running = np.median(rpm, axis=1) > 1000.0  # samples where the rotors turn
     if np.count_nonzero(running) < 20:
         return rpm
@@ -213,6 +212,20 @@ def _repair_rpm(rpm: np.ndarray, motors: np.ndarray, t: np.ndarray, vehicle: Veh
                      f"replaced by its command through the other rotors' command -> speed map "
                      f"(RMS {fit_rms:.0f} rpm)")
     return rpm
+
+
+def first_order_lag(x: np.ndarray, alpha: float) -> np.ndarray:
+    """y_k = y_{k-1} + alpha (x_k - y_{k-1}) along axis 0, starting at rest at x_0 (the simulator's motor
+    update), as a convolution with the impulse response alpha (1 - alpha)^j done by FFT."""
+    if alpha >= 1.0:
+        return x.copy()
+    taps = int(np.ceil(np.log(1e-16) / np.log(1.0 - alpha)))  # the response has decayed below 1e-16
+    n, m = len(x), taps + len(x)
+    padded = np.concatenate((np.repeat(x[:1], taps, axis=0), x))  # at rest before the log starts
+    h = alpha * (1.0 - alpha) ** np.arange(taps + 1)
+    size = 1 << int(np.ceil(np.log2(m + taps + 1)))
+    y = np.fft.irfft(np.fft.rfft(padded, size, axis=0) * np.fft.rfft(h, size)[:, None], size, axis=0)
+    return y[taps:taps + n]
 
 
 def motor_response(command: np.ndarray, t: np.ndarray, vehicle: VehicleModel, vbat: np.ndarray | None,
@@ -237,8 +250,7 @@ def motor_response(command: np.ndarray, t: np.ndarray, vehicle: VehicleModel, vb
     tau_down = vehicle.motor_time_constant_down or tau_up
     a_up, a_down = min(1.0, dt / tau_up), min(1.0, dt / tau_down)
     if a_up == a_down:
-        rotor, _ = lfilter([a_up], [1.0, -(1.0 - a_up)], target, axis=0, zi=(1.0 - a_up) * target[:1])
-        return rotor
+        return first_order_lag(target, a_up)
     rotor = np.empty_like(target)
     r = target[0].copy()
     for k in range(len(target)):
