@@ -249,20 +249,24 @@ def test_frozen_process_px4_falls_back_and_we_report_it(px4_sim, bundle, tmp_pat
     px4_sim.wait_for("^Disarmed by auto disarm on land", 15.0)  # PX4 landed it and disarmed
 
 
-def test_figure8_lap_through_px4_sim_beside_the_in_process_link(px4_sim, bundle, tmp_path):
-    proc = start_fly(px4_sim.port, bundle, tmp_path, "px4", "--json")
-    out, err = proc.communicate(timeout=90)
-    assert proc.returncode == 0, (out[-2000:], err[-2000:])
-    px4 = json.loads(out)
-    assert px4["completed"] and not px4["crashed"]
-    assert px4["loop"]["period_p50_ms"] == pytest.approx(10.0, abs=1.0)
+def test_figure8_lap_through_px4_sim_beside_the_in_process_link(px4_sim, air, bundle, tmp_path):
+    """The whole path (take-off, a lap, landing) against px4-sim, and the same policy through the in-process link.
+
+    The flight runs in this process (the CLI path is flown by the fault tests); the stale-state limit is 10
+    periods so that a busy 2-core machine (the simulated PX4 falling behind real time) does not stop it.
+    """
+    link = Px4Link(f"udpin:127.0.0.1:{px4_sim.port}", air)
+    s = fly(link, PolicyController(load_policy(bundle)), make_trajectory("figure8", "normal", laps=1),
+            FlyOptions(out_dir=tmp_path, name="px4", plot=False), SafetyConfig(stale_periods=10), {})
+    assert s.result.completed, s.result.reason
+    assert not s.metrics.failed and s.result.stats.summary()["period_p50_ms"] == pytest.approx(10.0, abs=1.0)
     sim = json.loads(_run_cli(["fly", "--policy", str(bundle), "--traj", "figure8", "--laps", "1",
                                "--no-plot", "-o", str(tmp_path), "--name", "sim", "--json"]))
     assert sim["completed"] and sim["med_m"] < 0.08
-    # through PX4 (MAVLink, real time, PX4's controller at 400 Hz) close to the in-process flight
-    assert px4["med_m"] < max(0.08, 2.5 * sim["med_m"])
+    # through PX4 (MAVLink, real time, PX4's rate controller) close to the in-process flight
+    assert s.metrics.med < max(0.08, 2.5 * sim["med_m"])
     # on the ground at the end: disarmed by stop_motors; still above it: PX4 told to land, then it disarms itself
     px4_sim.wait_for("^Disarmed by (external command|auto disarm on land)", 10.0)
-    log = read_flight_log(tmp_path / "px4" / "flight.csv")
+    log = read_flight_log(s.log_path)
     assert log["z"][0] == pytest.approx(0.0, abs=1e-3) and log["z"].max() > 0.9 and log["z"][-1] < 0.9
-    assert set(log["vbat"]) == {15.2}
+    assert set(log["vbat"]) == {15.2} and log.meta["complete"]

@@ -52,7 +52,6 @@ from .thrust import Px4Thrust, px4_thrust_for
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 CUSTOM_MODE = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-SET_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 PX4_MAX_RATES = (deg_to_rad(220.0), deg_to_rad(220.0), deg_to_rad(200.0))  # rad/s, roll pitch yaw
 
@@ -182,21 +181,25 @@ class Px4Link(Link):
             self._phase = "armed_idle"
         log.info("PX4 armed in OFFBOARD; streaming idle setpoints until the first command")
 
+    def _stream(self, msg_id: int, rate_hz: float) -> int | None:
+        self._last_command_at = time.monotonic()
+        return self._commands.set_message_interval(msg_id, rate_hz, self.options.command_timeout)
+
     def _request_streams(self) -> None:
-        us = 1e6 / self.options.state_rate_hz
-        odometry = self._command(SET_INTERVAL, [mavlink.MAVLINK_MSG_ID_ODOMETRY, us])
+        hz = self.options.state_rate_hz
+        odometry = self._stream(mavlink.MAVLINK_MSG_ID_ODOMETRY, hz)
         if odometry != ACCEPTED:
-            pos = self._command(SET_INTERVAL, [mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, us])
-            att = self._command(SET_INTERVAL, [mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, us])
+            pos = self._stream(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, hz)
+            att = self._stream(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, hz)
             if pos != ACCEPTED or att != ACCEPTED:
                 raise LinkError(f"PX4 refused the state streams: ODOMETRY {self._answer(odometry)}, LOCAL_POSITION_NED "
                                 f"{self._answer(pos)}, ATTITUDE_QUATERNION {self._answer(att)}")
             self._source = "LOCAL_POSITION_NED+ATTITUDE_QUATERNION"
             log.warning("PX4 refused ODOMETRY (%s); using LOCAL_POSITION_NED + ATTITUDE_QUATERNION",
                         self._answer(odometry))
-        for msg_id, interval in ((mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, us), (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 2e5)):
-            if self._command(SET_INTERVAL, [msg_id, interval]) != ACCEPTED:
-                log.warning("PX4 refused message %d at %.0f Hz (its log columns stay empty)", msg_id, 1e6 / interval)
+        for msg_id, rate in ((mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, hz), (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 5.0)):
+            if self._stream(msg_id, rate) != ACCEPTED:
+                log.warning("PX4 refused message %d at %g Hz (its log columns stay empty)", msg_id, rate)
 
     def _read_params(self) -> None:
         """COM_OF_LOSS_T must exceed the watchdog; a THR_MDL_FAC other than the model's changes the mapping."""

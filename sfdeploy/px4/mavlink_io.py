@@ -207,6 +207,10 @@ class CommandSender:
         ts, tc = self.target
         self.worker.call(lambda c: c.mav.command_long_send(ts, tc, command, confirmation, *p))
 
+    def set_message_interval(self, msg_id: int, rate_hz: float, timeout: float = 0.5) -> int | None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: p1 the message id, p2 the interval in us (p3, p4, p7 zero); its result."""
+        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [msg_id, 1e6 / rate_hz], timeout)
+
     def command(self, command: int, params: Sequence[float], timeout: float = 0.5, retries: int = 2) -> int | None:
         """Send and wait for the ACK: the MAV_RESULT, or None if none came after ``retries`` resends."""
         event, results = threading.Event(), []
