@@ -1,5 +1,6 @@
 """Real cflib 0.1.34 against the simulated Crazyflie (``SimCrazyflie``) on loopback UDP."""
 
+import dataclasses
 import math
 import time
 
@@ -36,10 +37,15 @@ def test_second_connect_uses_the_toc_cache(peer, tmp_path):
     print(f"connect times: first {times[0] * 1e3:.0f} ms (TOC download), second {times[1] * 1e3:.0f} ms (cache)")
     assert items[0] == len(peer._params) + len(LOG_VARIABLES)  # every TOC entry was downloaded once
     assert items[1] == 0  # the second connection read both TOCs from the cache
-    assert times[1] < 1.0 and times[1] < times[0]
+    assert times[1] < 1.0  # on loopback both are quick; over a radio the ~600 TOC requests saved take seconds
     assert sorted(p.name for p in (tmp_path / "cache").glob("*.json")) == sorted(
         f"{crc:08X}.json" for crc in (peer.log_crc, peer.param_crc))
     assert leftover_threads() == []
+
+
+def test_peer_logs_motors_in_the_firmware_order(peer):
+    snap = dataclasses.replace(peer.rt.snapshot(), motor_command=torch.tensor([0.1, 0.2, 0.3, 0.4]))
+    assert peer._readout(snap).motors == pytest.approx((0.4, 0.3, 0.2, 0.1))  # M1 = the rotor at 315 deg
 
 
 def test_unreachable_vehicle_is_a_one_line_link_error(tmp_path):

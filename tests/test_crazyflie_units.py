@@ -171,3 +171,17 @@ def test_param_set_errors_name_the_entry(tmp_path):
     assert "pid_rate.roll_kp: 'abc' is not a finite number" in msg and "'nodot'" in msg and "\n" not in msg
     with pytest.raises(InputError, match="not found"):
         load_param_set("no_such_set")
+
+
+def test_firmware_motor_order_against_the_vehicle_rotors(vehicle, tmp_path):
+    from sfdeploy.crazyflie.link import CrazyflieLink
+    from sfdeploy.crazyflie.motors import firmware_to_vehicle_rotors
+
+    assert firmware_to_vehicle_rotors(vehicle) == [3, 2, 1, 0]  # M1 front-right is the rotor at 315 deg
+    link = CrazyflieLink("udp://127.0.0.1:1", vehicle, cache_dir=tmp_path)  # not connected
+    data = {f"motor.m{j}": 65536 * 0.1 * j for j in range(1, 5)} | {f"rpm.m{j}": 1000.0 * j for j in range(1, 5)}
+    data |= {"acc.x": 0.0, "acc.y": 0.0, "acc.z": 1.0}
+    link._on_extras(0, data, None)
+    assert [link._extras[f"m{i}"] for i in range(1, 5)] == pytest.approx([0.4, 0.3, 0.2, 0.1])
+    assert [link._extras[f"rpm{i}"] for i in range(1, 5)] == [4000.0, 3000.0, 2000.0, 1000.0]
+    assert link._extras["az"] == pytest.approx(9.81)

@@ -11,7 +11,8 @@
 6. clear the thrust lock with zero-thrust setpoints.
 
 :meth:`send` maps CTBR through :func:`.setpoint.ctbr_to_legacy` with the
-measured battery voltage; :meth:`stop_motors` sends the stop setpoint and
+measured battery voltage; motor and rpm columns come back in the vehicle's
+rotor order (the firmware logs M1..M4); :meth:`stop_motors` sends the stop setpoint and
 notify-setpoint-stop at once and repeats the stop until the vehicle is heard
 again (so it survives a radio outage) or the firmware watchdog has certainly
 cut the motors. Every state sample carries the host time of arrival and the
@@ -35,6 +36,7 @@ from ..vehicle import VehicleModel
 from .connection import CflibConnection
 from .firmware import WATCHDOG_SHUTDOWN_S
 from .mocap import MocapSource
+from .motors import firmware_to_vehicle_rotors
 from .params import ParamChange, load_param_set, push, write_param
 from .setpoint import ctbr_to_legacy
 
@@ -112,6 +114,7 @@ class CrazyflieLink(Link):
             raise LinkError("--state-source mocap needs --mocap SYSTEM:HOST:BODY")
         self.uri = uri
         self.vehicle = vehicle
+        self._fw_rotors = firmware_to_vehicle_rotors(vehicle)
         self.param_set_names = tuple(param_sets)
         self.psets = [load_param_set(n) for n in self.param_set_names]  # checked before connecting
         self.state_source = state_source
@@ -239,10 +242,10 @@ class CrazyflieLink(Link):
     def _on_extras(self, stamp: int, data: dict, _conf) -> None:
         with self._lock:
             self._arrive("extras", stamp)
-            for i in range(1, 5):
-                self._extras[f"m{i}"] = float(pwm_to_fraction(data[f"motor.m{i}"]))
-                if f"rpm.m{i}" in data:
-                    self._extras[f"rpm{i}"] = float(data[f"rpm.m{i}"])
+            for j, i in enumerate(self._fw_rotors):  # firmware M(j+1) -> the vehicle's rotor i (log columns)
+                self._extras[f"m{i + 1}"] = float(pwm_to_fraction(data[f"motor.m{j + 1}"]))
+                if f"rpm.m{j + 1}" in data:
+                    self._extras[f"rpm{i + 1}"] = float(data[f"rpm.m{j + 1}"])
             for axis in "xyz":
                 self._extras[f"a{axis}"] = float(g_to_mps2(data[f"acc.{axis}"]))
 

@@ -40,6 +40,7 @@ from ..sim.realtime import RealtimeVehicle, Snapshot
 from ..vehicle import VehicleModel
 from . import crtp
 from .firmware import FirmwareCommander, KalmanVariance
+from .motors import firmware_to_vehicle_rotors
 from .tables import LOG_VARIABLES, LogVariable, ParamEntry, Readout, firmware_params
 
 DEFAULT_PORT = 19850
@@ -154,6 +155,7 @@ class SimCrazyflie:
         self._param_by_name = {p.full_name: p for p in self._params}
         self.param_crc = crtp.toc_crc([(p.type_byte, p.group, p.name) for p in self._params], "param")
         self.log_crc = crtp.toc_crc([(v.type_code, v.group, v.name) for v in LOG_VARIABLES], "log")
+        self._fw_rotors = firmware_to_vehicle_rotors(vehicle)
         self.commander = FirmwareCommander(self.param)
         self.kalman = KalmanVariance()
         self.sim = Simulator(vehicle, 1, dt=dt, rate_hz=1.0 / dt, effects=effects, seed=seed)
@@ -556,7 +558,9 @@ class SimCrazyflie:
 
     def _readout(self, snap: Snapshot) -> Readout:
         s = snap.state
-        motors = tuple(snap.motor_command.tolist())
+        fw = self._fw_rotors
+        cmd, speed = snap.motor_command.tolist(), s.rotor_speed[0].tolist()
+        motors = tuple(cmd[i] for i in fw)
         vbat = float(s.vbat[0])
         if self._battery_fault():
             vbat = self.faults.vbat
@@ -564,7 +568,7 @@ class SimCrazyflie:
                 self._battery_fault_t = time.monotonic()
         return Readout(p=tuple(s.p[0].tolist()), v=tuple(s.v[0].tolist()), q=tuple(s.q[0].tolist()),
                        w=tuple(s.w[0].tolist()), specific_force=tuple(snap.specific_force.tolist()), motors=motors,
-                       rotor_speed=tuple(s.rotor_speed[0].tolist()), vbat=vbat, kalman_var=self.kalman.value(),
+                       rotor_speed=tuple(speed[i] for i in fw), vbat=vbat, kalman_var=self.kalman.value(),
                        extpose=self.last_extpose, supervisor=self._supervisor_bits(max(motors) > 0))
 
     def realtime_factor(self) -> float:

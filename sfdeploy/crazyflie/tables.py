@@ -3,8 +3,7 @@
 Names, types and units follow the stock Crazyflie firmware: ``gyro.*`` in
 deg/s, ``acc.*`` in g, ``pm.vbat`` in V, ``stateEstimate.*`` in m, m/s and a
 unit quaternion, ``kalman.varP*`` in m^2. ``motor.m1..m4`` (PWM counts, 0..65535) and
-``rpm.m1..m4`` follow the simulator's rotor order (the vehicle file's
-``rotor_angles_deg``).
+``rpm.m1..m4`` are in the firmware's motor order M1..M4 (see :mod:`.motors`).
 """
 
 from __future__ import annotations
@@ -79,8 +78,8 @@ class Readout:
     q: tuple[float, float, float, float]  # w, x, y, z
     w: tuple[float, float, float]  # rad/s
     specific_force: tuple[float, float, float]  # m/s^2
-    motors: tuple[float, ...]  # command fractions
-    rotor_speed: tuple[float, ...]  # rad/s
+    motors: tuple[float, ...]  # command fractions, firmware order M1..M4
+    rotor_speed: tuple[float, ...]  # rad/s, firmware order M1..M4
     vbat: float
     kalman_var: float
     extpose: tuple[float, ...]  # x, y, z, qx, qy, qz, qw of the last extpose (zeros before one)
