@@ -6,7 +6,7 @@ import torch
 
 from sfdeploy.errors import InputError
 from sfdeploy.metrics import summarize, trial_metrics
-from sfdeploy.trajectories import FlightPlan, make_trajectory
+from sfdeploy.trajectories import FlightPlan, Stacked, make_trajectory
 
 
 def _t(traj, n=4001):
@@ -92,3 +92,18 @@ def test_med_and_failures():
     assert trial_metrics(far, ref, np.ones(100, bool)).reason == "deviated > 1 m"
     s = summarize([m, trial_metrics(crash, ref, np.ones(100, bool))])
     assert s.failures == 1 and s.mean == pytest.approx(0.03) and s.format() == "0.030 (0.000) (1/2 failed)"
+
+
+def test_stacked_trajectories_match_their_parts_exactly():
+    parts = [make_trajectory("figure8", "slow"), make_trajectory("figure8", "fast", laps=3),
+             make_trajectory("polynomial", batch_size=2, seed=1), make_trajectory("pentagram", "fast"),
+             make_trajectory("zigzag", batch_size=3, seed=4)]
+    st = Stacked(parts)
+    assert len(st.parts) == 2 and st.sizes == [2, 6]  # figure-eights merged, piecewise polynomials merged
+    assert st.batch_size == 8 and st.duration == max(p.duration for p in parts)
+    t = torch.linspace(-0.5, 40.0, 2001, dtype=torch.float64).expand(8, -1)
+    rows = [t[i:i + p.batch_size] for i, p in zip((0, 1, 2, 4, 5), parts)]
+    for method in ("position", "velocity", "acceleration"):
+        expected = torch.cat([getattr(p, method)(r) for p, r in zip(parts, rows)])
+        assert torch.equal(getattr(st, method)(t), expected), method
+        assert torch.equal(getattr(st, method)(t[:, 7]), expected[:, 7]), method

@@ -19,11 +19,14 @@ writes through ``sim.state`` reach the simulator).
 
 The whole control period is one pure function of tensors
 (:meth:`Simulator._control_period`); eager and compiled run the same code.
-``compile=True`` traces it once per configuration (``make_fx``) and hands the
-graph to inductor: no dynamo guards run per step, so a batch of one costs tens
-of microseconds. In that trace every tensor attribute of the simulator, the
-rate controller and the effects is an input (``set_params`` and effect state
-such as wind keep working); Python numbers are constants of the trace.
+``compile=True`` (optional; the first step then takes tens of seconds) traces it
+once per configuration with ``make_fx`` and hands the graph to inductor, which
+fuses it into one loop over the batch; no dynamo guards run per step, so a
+batch of one costs well under 100 us. The per-env parameters and the effects'
+tensors (their state, e.g. the wind) are inputs of the trace, so ``set_params``
+and effect state keep working; the simulator's and the rate controller's
+constants and all Python numbers are constants of the trace (a replaced or
+rewritten rate-controller tensor is noticed and traced again).
 """
 
 from __future__ import annotations
@@ -319,10 +322,11 @@ def _small_mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def _small_addmm(c: torch.Tensor, a: torch.Tensor, b: torch.Tensor, *, beta=1, alpha=1) -> torch.Tensor:
+    """beta c + alpha (a @ b) with :func:`_small_mm`."""
     prod = _small_mm(a, b)
     if prod is NotImplemented:
         return NotImplemented
-    return c * beta + prod * alpha if (beta, alpha) != (1, 1) else c + prod
+    return c + prod if beta == 1 and alpha == 1 else beta * c + alpha * prod
 
 
 class _Trace:
@@ -370,11 +374,11 @@ class _Trace:
         for i, node in enumerate(placeholders):
             if i not in used:
                 gm.graph.erase_node(node)
-        for node in gm.graph.nodes:
+        for node in gm.graph.nodes:  # inductor re-derives the metadata (the trace's own fake tensors clash)
             node.meta.pop("val", None)
         gm.recompile()
         self.slots = [slots[i - n_args] for i in used if i >= n_args]
-        with torch.no_grad():
+        with torch.no_grad():  # freezing folds the constants into the code; the C++ wrapper calls it cheaply
             self.fn = inductor_compile(gm, [example[i] for i in used], options={"freezing": True, "cpp_wrapper": True})
 
     def constants_unchanged(self) -> bool:
