@@ -54,9 +54,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _sfdeploy(*args: str, **kw) -> subprocess.CompletedProcess:
+def _sfdeploy(*args: str, realtime: bool = False, **kw) -> subprocess.CompletedProcess:
+    """Run the CLI; ``realtime``: under SCHED_FIFO where permitted (a wall-clock-paced flight, never a CPU-bound one)."""
     return subprocess.run([sys.executable, "-m", "sfdeploy.cli.main", *args], capture_output=True, text=True,
-                          timeout=120, preexec_fn=try_realtime, **kw)
+                          timeout=120, preexec_fn=try_realtime if realtime else None, **kw)
 
 
 def _assert_safe_stop(summary, link, peer, ticks, reason: str, stop_reaches_peer: bool = True):
@@ -87,7 +88,7 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
     try:
         assert "sim-server: simulated Crazyflie" in server.stdout.readline()
         udp = _sfdeploy("fly", "--traj", "figure8", "--laps", "1", "--link", f"udp://127.0.0.1:{port}", "--json",
-                        "--no-plot", "-o", str(tmp_path), "--name", "udp", env=env)
+                        "--no-plot", "-o", str(tmp_path), "--name", "udp", realtime=True, env=env)
     finally:
         server.send_signal(signal.SIGINT)
         out, _ = server.communicate(timeout=10)
