@@ -185,3 +185,14 @@ def test_firmware_motor_order_against_the_vehicle_rotors(vehicle, tmp_path):
     assert [link._extras[f"m{i}"] for i in range(1, 5)] == pytest.approx([0.4, 0.3, 0.2, 0.1])
     assert [link._extras[f"rpm{i}"] for i in range(1, 5)] == [4000.0, 3000.0, 2000.0, 1000.0]
     assert link._extras["az"] == pytest.approx(9.81)
+
+
+def test_link_refuses_a_vehicle_that_is_not_a_crazyflie(tmp_path):
+    from sfdeploy.crazyflie.link import CrazyflieLink
+    from sfdeploy.errors import LinkError
+    from sfdeploy.paths import CALIBRATION_DIR
+    from sfdeploy.vehicle import load_vehicle
+
+    air = CALIBRATION_DIR / "air.yaml"  # the PX4 quadrotor
+    with pytest.raises(LinkError, match="not a Crazyflie model"):
+        CrazyflieLink("udp://127.0.0.1:1", load_vehicle(air), cache_dir=tmp_path)
