@@ -140,6 +140,9 @@ class SimCrazyflie:
     def __init__(self, vehicle: VehicleModel, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
                  faults: FaultConfig | None = None, effects: dict | None = None, seed: int = 0,
                  start: tuple[float, float, float] = (0.0, 0.0, 0.0), dt: float = 0.002):
+        if vehicle.rate_controller.kind != "crazyflie_pid":
+            raise InputError(f"--vehicle {vehicle.name}: not a Crazyflie model (rate controller "
+                             f"{vehicle.rate_controller.kind}); sim-server simulates a Crazyflie")
         self.vehicle = vehicle
         self.faults = faults or FaultConfig()
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
