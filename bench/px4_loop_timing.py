@@ -48,7 +48,7 @@ def _timed(fn, out: list):
     return wrapper
 
 
-def measure(cycles: int, controller_kind: str, rate_hz: float | None, stale_periods: int) -> dict:
+def measure(cycles: int, controller_kind: str, rate_hz: float | None, stale_periods: int, compile: bool) -> dict:
     from sfdeploy.cli.main import main as cli
     from sfdeploy.control import GeometricController, PolicyController
     from sfdeploy.flight.loop import run_flight
@@ -64,6 +64,7 @@ def measure(cycles: int, controller_kind: str, rate_hz: float | None, stale_peri
     air = load_vehicle(CALIBRATION_DIR / "air.yaml")
     port = _port()
     sim_args = ["px4-sim", "--port", str(port), "--json"] + ([] if rate_hz is None else ["--rate-hz", f"{rate_hz:g}"])
+    sim_args += ["--compile"] if compile else []
     sim = subprocess.Popen([sys.executable, "-m", "sfdeploy.cli.main", *sim_args], stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     reads: list[float] = []
@@ -71,7 +72,7 @@ def measure(cycles: int, controller_kind: str, rate_hz: float | None, stale_peri
     acts: list[float] = []
     ages: list[float] = []
     try:
-        sim.stdout.readline()  # "px4-sim up"
+        sim.stdout.readline()  # "px4-sim up" (after compiling, with --compile)
         with tempfile.TemporaryDirectory() as tmp:
             if controller_kind == "baseline":
                 controller = GeometricController(air)
@@ -108,7 +109,7 @@ def measure(cycles: int, controller_kind: str, rate_hz: float | None, stale_peri
     per, r, s, c, a = ms(result.stats.periods), ms(reads), ms(sends), ms(acts), ms(ages)
     q = lambda x: (float(np.percentile(x, 50)), float(np.percentile(x, 99)), float(x.max()))  # noqa: E731
     return {"cycles": result.steps, "completed": result.completed, "reason": result.reason, "connect_s": connect_s,
-            "controller": controller.name, "rate_hz": rate_hz or air.rate_controller.rate_hz,
+            "controller": controller.name, "rate_hz": rate_hz or air.rate_controller.rate_hz, "compiled": compile,
             "period": q(per), "deadline_misses": result.stats.deadline_misses, "read": q(r), "send": q(s), "act": q(c),
             "age": q(a), "load": (load_before + load_after) / 2}
 
@@ -119,7 +120,7 @@ def render(r: dict, argv: str) -> str:
         HEADING, "",
         f"`python bench/px4_loop_timing.py {argv}`: the 100 Hz flight loop ({r['controller']}; take-off, figure-eight, "
         f"landing) over `Px4Link` (pymavlink, UDP loopback) against `sfdeploy px4-sim` in another process (PX4 rate "
-        f"loop at {r['rate_hz']:g} Hz); 2-core AMD EPYC VM, torch {torch.__version__} CPU, "
+        f"loop at {r['rate_hz']:g} Hz{', simulator compiled' if r['compiled'] else ''}); 2-core AMD EPYC VM, torch {torch.__version__} CPU, "
         f"{datetime.date.today().isoformat()}; load average {r['load']:.1f} while it ran (other work on the machine); "
         f"connect (heartbeat, streams, > 1 s of setpoints, OFFBOARD, arm) {r['connect_s']:.2f} s. read/send: time spent in "
         "`read_state()` / `send()`, i.e. all the MAVLink handling the loop sees (the socket is the I/O thread's); "
@@ -150,9 +151,10 @@ def main() -> None:
     ap.add_argument("--controller", choices=("policy", "baseline"), default="policy")
     ap.add_argument("--rate-hz", type=float, default=None, help="px4-sim's rate loop (default: the Air's 400 Hz)")
     ap.add_argument("--stale-periods", type=int, default=3, help="the safety monitor's stale-state limit")
+    ap.add_argument("--compile", action="store_true", help="px4-sim --compile (minutes to start, then cheap steps)")
     ap.add_argument("--write", action="store_true", help="write the result to docs/benchmarks.md")
     args = ap.parse_args()
-    r = measure(args.cycles, args.controller, args.rate_hz, args.stale_periods)
+    r = measure(args.cycles, args.controller, args.rate_hz, args.stale_periods, args.compile)
     text = render(r, " ".join(sys.argv[1:]).replace("--write", "").strip())
     print(text)
     if args.write:

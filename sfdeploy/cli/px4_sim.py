@@ -34,6 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-odometry", action="store_true",
                    help="refuse ODOMETRY (the link then uses LOCAL_POSITION_NED + ATTITUDE_QUATERNION)")
     p.add_argument("--rate-hz", type=float, default=None, help="PX4 rate-controller rate (default: the vehicle's)")
+    p.add_argument("--compile", action="store_true",
+                   help="compile the simulator's control period (slow start, minutes; then far less CPU per step)")
     p.add_argument("--seed", type=int, default=0, help="seed of simulator noise")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     p.add_argument("--json", action="store_true", help="print events as JSON lines")
@@ -54,8 +56,8 @@ def run(args: argparse.Namespace) -> int:
                           offboard_stream_required=args.offboard_stream_required, velocity_frame=args.velocity_frame,
                           odometry=not args.no_odometry)
     sys.setswitchinterval(0.0005)  # let the MAVLink thread in promptly beside the simulator thread
-    peer = Px4SimPeer(vehicle, f"udpout:{args.host}:{args.port}", config,
-                      effects=effects_from_args(args.effects, vehicle), seed=args.seed, rate_hz=args.rate_hz)
+    peer = Px4SimPeer(vehicle, f"udpout:{args.host}:{args.port}", config, effects=effects_from_args(args.effects, vehicle),
+                      seed=args.seed, rate_hz=args.rate_hz, compile=args.compile)
     if not args.json:
         console.print(f"px4-sim: {vehicle.name} sending to udp {args.host}:{args.port}; COM_OF_LOSS_T "
                       f"{config.offboard_loss_timeout:g} s -> {config.offboard_loss_action}; Ctrl-C to stop")

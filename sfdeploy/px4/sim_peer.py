@@ -115,12 +115,14 @@ class Px4SimPeer:
     """The simulated PX4 (``start`` / ``stop``); ``events`` records what happened as (s since start, text)."""
 
     def __init__(self, vehicle: VehicleModel, uri: str = "udpout:127.0.0.1:14540", config: Px4SimConfig | None = None,
-                 effects: dict | None = None, seed: int = 0, rate_hz: float | None = None):
+                 effects: dict | None = None, seed: int = 0, rate_hz: float | None = None, compile: bool = False):
         self.vehicle = vehicle
         self.config = config or Px4SimConfig()
         self.uri = uri
         self.thrust = px4_thrust_for(vehicle)
-        self.sim = Simulator(vehicle, 1, effects=effects, seed=seed, rate_hz=rate_hz)
+        self.sim = Simulator(vehicle, 1, effects=effects, seed=seed, rate_hz=rate_hz, compile=compile)
+        if compile:  # compile now, before the wall clock runs
+            self.sim.step(torch.zeros(1), torch.zeros(1, 3))
         self.sim.reset(p=torch.zeros(1, 3), hover=False)
         self._position_control = GeometricController(vehicle)
         self._lock = threading.Lock()
