@@ -240,6 +240,8 @@ def test_cli_train_and_its_errors(tmp_path, capsys):
     assert "already holds a policy" in capsys.readouterr().err
     assert main(["train", "-o", str(out), "--resume", "--set", "total_frames=512", "--json"]) == 0
     assert '"iterations": 2' in capsys.readouterr().out
+    readme = (out / "README.md").read_text()  # both commands of the run, in order
+    assert readme.index("--set total_frames=256") < readme.index("--resume --set total_frames=512")
     assert main(["train", "-o", str(tmp_path / "x"), "--set", "ppo.nope=1"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: config ppo.nope: unknown key") and err.count("\n") == 1

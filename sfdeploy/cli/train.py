@@ -35,8 +35,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def command_line(args: argparse.Namespace) -> str:
-    """The command that reproduces this run (without --resume)."""
+    """This command as it reproduces the run (a resumed run's history is kept by the trainer)."""
     parts = ["sfdeploy", "train", "--vehicle", display(resolve(args.vehicle)), "-o", args.output]
+    if args.resume:
+        parts.append("--resume")
     if args.config:
         parts += ["--config", args.config]
     for s in args.set:
@@ -102,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
                                                                           advance=1))
         results = {trainer.name: res}
     plot_training_curve(state.rows, out / CURVE_NAME, f"{trainer.name} ({vehicle.name})")
-    write_readme(out, trainer.name, command, vehicle.name, state.frames, state.iteration, state.wall_time, results,
+    write_readme(out, trainer.name, trainer.command, vehicle.name, state.frames, state.iteration, state.wall_time, results,
                  config_differences(cfg.to_dict(), TrainConfig().to_dict()))
     if args.json:
         print_json({"output": str(out), "iterations": state.iteration, "frames": state.frames,

@@ -29,6 +29,7 @@ TIME_INPUTS = ("none", "critic", "both")
 SMOOTHNESS = ("none", "diff", "magnitude", "jerk")
 DR_PARAMS = ("mass", "inertia", "k_f", "motor_tau")
 TRAJECTORY_KINDS = ("polynomial", "zigzag", "hover")
+LR_SCHEDULES = ("constant", "adaptive")
 
 
 @dataclass
@@ -46,6 +47,8 @@ class PPOConfig:
     huber_delta: float = 10.0
     value_norm_beta: float = 0.995  # EMA factor of the running return mean/variance
     init_log_std: float = -0.5  # initial log std of the Gaussian before tanh
+    lr_schedule: str = "constant"  # constant (SimpleFlight) | adaptive: lr / 1.5 when KL > 2 desired_kl, x 1.5 when < 1/2
+    desired_kl: float = 0.01  # target KL per minibatch of the adaptive schedule
 
 
 @dataclass
@@ -120,6 +123,7 @@ class TrainConfig:
         _choice("attitude", self.attitude, ATTITUDES)
         _choice("time_input", self.time_input, TIME_INPUTS)
         _choice("reward.smoothness", self.reward.smoothness, SMOOTHNESS)
+        _choice("ppo.lr_schedule", self.ppo.lr_schedule, LR_SCHEDULES)
         if not self.trajectories or any(k not in TRAJECTORY_KINDS for k in self.trajectories):
             bad = next((k for k in self.trajectories if k not in TRAJECTORY_KINDS), None)
             raise InputError(f"config trajectories: unknown kind {bad!r} (known: {', '.join(TRAJECTORY_KINDS)})")
@@ -133,7 +137,7 @@ class TrainConfig:
                     or not 0 < rng[0] <= rng[1]):
                 raise InputError(f"config dr.{name}: expected [lo, hi] scales with 0 < lo <= hi, got {rng!r}")
         p = self.ppo
-        for k in ("clip", "lr", "max_grad_norm", "huber_delta"):
+        for k in ("clip", "lr", "max_grad_norm", "huber_delta", "desired_kl"):
             if not getattr(p, k) > 0:
                 raise InputError(f"config ppo.{k}: must be > 0, got {getattr(p, k)!r}")
         for k in ("gamma", "gae_lambda", "value_norm_beta"):

@@ -40,6 +40,7 @@ from ..vehicle.commands import collective_thrust_to_command
 from .config import TrainConfig
 from .rewards import total_reward
 
+TRAINING_SEED_OFFSET = 1_000_000
 POOL_CHUNK = 512  # trajectories tabulated at once (bounds the memory of the piecewise-polynomial evaluation)
 
 
@@ -121,7 +122,9 @@ class TrainEnv:
         counts[-1] = n_pool - sum(counts[:-1])
         times = torch.arange(self.horizon, dtype=torch.float64) * self.cfg.dt
         duration = float(times[-1]) + self.cfg.dt
-        base_seed = (self.cfg.seed * 1_000_003 + self.pool_generation * 7919) % (2**31)
+        # trajectory seeds start at TRAINING_SEED_OFFSET so that training never draws the references
+        # the benchmark flies (sfdeploy.evaluate seeds 0, 1, ...)
+        base_seed = TRAINING_SEED_OFFSET + (self.cfg.seed * 1_000_003 + self.pool_generation * 7919) % (2**30)
         tables = []
         chunk_id = 0
         for kind, count in zip(kinds, counts):

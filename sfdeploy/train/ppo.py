@@ -1,5 +1,7 @@
 """PPO as in SimpleFlight / OmniDrones: clipped surrogate, Huber value loss with value clipping
 on normalised returns, GAE, advantage normalisation, separate Adam optimisers for actor and critic.
+Optionally (``lr_schedule: adaptive``, as in rsl_rl) the learning rate follows the KL of each
+minibatch update: divided by 1.5 above twice ``desired_kl``, multiplied by 1.5 below half of it.
 
 The policy is a tanh-squashed Gaussian: u ~ N(actor.pre_tanh_mean(obs), exp(actor.log_std)),
 action = tanh(u). The rollout stores u; the tanh Jacobian is the same for the old and the new
@@ -18,6 +20,7 @@ from ..policy import Actor, Critic
 from .config import PPOConfig
 
 LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
+LR_RANGE = (1e-5, 1e-2)  # bounds of the adaptive learning rate
 
 
 class ValueNorm(nn.Module):
@@ -96,6 +99,7 @@ class PPO:
         self.opt_actor = torch.optim.Adam(actor.parameters(), lr=cfg.lr, fused=True)
         self.opt_critic = torch.optim.Adam(critic.parameters(), lr=cfg.lr, fused=True)
         self.generator = generator
+        self.lr = cfg.lr
 
     @torch.no_grad()
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -165,25 +169,45 @@ class PPO:
                 self.opt_critic.step()
 
                 with torch.no_grad():
+                    kl = float(((ratio - 1) - log_ratio).mean())
                     stats["policy_loss"] += float(policy_loss)
                     stats["value_loss"] += float(value_loss)
-                    stats["approx_kl"] += float(((ratio - 1) - log_ratio).mean())
+                    stats["approx_kl"] += kl
                     stats["clip_frac"] += float(((ratio - 1).abs() > cfg.clip).float().mean())
                     stats["grad_norm_actor"] += float(gn_a)
                     stats["grad_norm_critic"] += float(gn_c)
                 n_updates += 1
+                if cfg.lr_schedule == "adaptive":
+                    self.adapt_lr(kl)
         out = {k: v / n_updates for k, v in stats.items()}
+        out["lr"] = self.lr
         out["action_std"] = float(self.actor.log_std.detach().exp().mean())
         out["value_mean"] = float(value.mean())
         return out
 
+    def adapt_lr(self, kl: float) -> None:
+        """The adaptive schedule's step after a minibatch with KL ``kl``."""
+        if kl > 2.0 * self.cfg.desired_kl:
+            self.set_lr(max(self.lr / 1.5, LR_RANGE[0]))
+        elif kl < 0.5 * self.cfg.desired_kl:
+            self.set_lr(min(self.lr * 1.5, LR_RANGE[1]))
+
+    def set_lr(self, lr: float) -> None:
+        self.lr = lr
+        for opt in (self.opt_actor, self.opt_critic):
+            for group in opt.param_groups:
+                group["lr"] = lr
+
     # -- resume -------------------------------------------------------------
     def state_dict(self) -> dict:
         return {"opt_actor": self.opt_actor.state_dict(), "opt_critic": self.opt_critic.state_dict(),
-                "value_norm": self.value_norm.state_dict(), "generator": self.generator.get_state()}
+                "value_norm": self.value_norm.state_dict(), "generator": self.generator.get_state(), "lr": self.lr}
 
     def load_state_dict(self, d: dict) -> None:
+        """Restore :meth:`state_dict`; the learning rate continues under the adaptive schedule, and is the
+        config's under the constant one (so a resume may change it)."""
         self.opt_actor.load_state_dict(d["opt_actor"])
         self.opt_critic.load_state_dict(d["opt_critic"])
         self.value_norm.load_state_dict(d["value_norm"])
         self.generator.set_state(d["generator"])
+        self.set_lr(float(d.get("lr", self.cfg.lr)) if self.cfg.lr_schedule == "adaptive" else self.cfg.lr)

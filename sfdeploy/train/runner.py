@@ -36,7 +36,7 @@ METRICS_NAME = "metrics.csv"
 FIG8_CASE = BENCHMARK[1]  # figure-eight normal, the acceptance case
 METRIC_FIELDS = ("iteration", "frames", "wall_time_s", "fps", "rollout_s", "update_s", "mean_reward",
                  "episode_length", "episode_return", "tracking_error", "done_frac", "policy_loss", "value_loss",
-                 "approx_kl", "clip_frac", "action_std", "fig8_normal_med")
+                 "approx_kl", "clip_frac", "action_std", "lr", "fig8_normal_med")
 
 
 @dataclass
@@ -110,6 +110,8 @@ class Trainer:
         except RuntimeError as e:
             raise InputError(f"--resume: {ckpt} does not match the networks ({str(e).splitlines()[0][:80]})") from None
         self.ppo.load_state_dict(extra["ppo"])
+        previous = (data.get("metadata") or {}).get("provenance", {}).get("command", "")
+        self.command = "\n".join(c for c in (previous, self.command) if c)  # the run's commands, one a line
         torch.set_rng_state(extra["torch_rng"])
         env_file = self.out / ENV_STATE_NAME
         if env_file.is_file():
@@ -163,9 +165,9 @@ class Trainer:
     def iterate(self) -> dict:
         """One rollout and one PPO update; returns the metrics row."""
         cfg, s = self.cfg, self.state
+        t0 = time.perf_counter()
         if s.iteration > 0 and s.iteration % cfg.pool_refresh == 0:
             self.env.refresh_pool()
-        t0 = time.perf_counter()
         batch, row = self.rollout()
         t1 = time.perf_counter()
         row.update(self.ppo.update(batch))
@@ -227,7 +229,7 @@ def read_metrics(path: Path, up_to_iteration: int) -> list[dict]:
     if not path.is_file():
         return []
     with open(path, newline="") as f:
-        rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+        rows = [{k: float(v) if v not in ("", None) else math.nan for k, v in r.items()} for r in csv.DictReader(f)]
     for r in rows:
         r["iteration"], r["frames"] = int(r["iteration"]), int(r["frames"])
     return [r for r in rows if r["iteration"] <= up_to_iteration]
