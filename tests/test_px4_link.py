@@ -219,8 +219,8 @@ def test_ctrl_c_mid_flight_lands_and_keeps_a_complete_log(px4_sim, bundle, tmp_p
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=20)
     assert proc.returncode == 3, (out, err)
-    assert "flight stopped: Ctrl-C: stopped by the operator" in out
-    assert "LAND requested: ACCEPTED" in err
+    assert "flight stopped: Ctrl-C: stopped by the operator" in out, out
+    assert "LAND requested: ACCEPTED" in err, err
     px4_sim.wait_for(r"^mode LAND$", 2.0)
     log = read_flight_log(tmp_path / "ctrlc" / "flight.csv")
     assert log.meta["complete"] and log.meta["summary"]["reason"].startswith("Ctrl-C")
@@ -233,7 +233,7 @@ def test_frozen_process_px4_falls_back_and_we_report_it(px4_sim, bundle, tmp_pat
     proc.send_signal(signal.SIGSTOP)
     frozen_at = time.monotonic()
     try:
-        failsafe = px4_sim.wait_for("^Failsafe: no offboard", 5.0)
+        failsafe = px4_sim.wait_for("^Failsafe: no offboard", 5.0)  # (the events say why if it does not come)
         waited = time.monotonic() - frozen_at
         assert 0.9 < waited < 2.5  # COM_OF_LOSS_T 1 s after the last setpoint
         time.sleep(0.3)
@@ -241,8 +241,7 @@ def test_frozen_process_px4_falls_back_and_we_report_it(px4_sim, bundle, tmp_pat
         proc.send_signal(signal.SIGCONT)
     out, err = proc.communicate(timeout=20)
     assert proc.returncode == 3, (out, err)
-    assert "flight stopped: link error: the control loop stalled for" in out
-    assert "COM_OF_LOSS_T 1 s" in out
+    assert "flight stopped: link error: the control loop stalled for" in out and "COM_OF_LOSS_T 1 s" in out, out
     log = read_flight_log(tmp_path / "frozen" / "flight.csv")
     assert log.meta["complete"] and "stalled" in log.meta["summary"]["reason"]
     assert "mode LAND" in px4_sim.texts() and "LAND" in failsafe["event"]

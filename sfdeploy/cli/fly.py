@@ -46,6 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="with --state-source mocap: e.g. vicon:192.168.1.10:cf1 (needs the mocap extra)")
     p.add_argument("--geofence", default="-3,-3,-0.2,3,3,2.5", help="xmin,ymin,zmin,xmax,ymax,zmax in m")
     p.add_argument("--max-tilt", type=float, default=70.0, help="attitude limit, deg")
+    p.add_argument("--stale-periods", type=int, default=3, help="stop after this many periods without a new state (3)")
     p.add_argument("-o", "--out", default="flights", help="folder for the flight log and plot (default flights/)")
     p.add_argument("--name", default=None, help="name of this flight's folder (default: date_trajectory)")
     p.add_argument("--no-plot", action="store_true", help="skip the path plot")
@@ -76,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     track = make_trajectory(args.traj, args.speed, laps=args.laps, duration=args.duration, seed=args.seed)
     controller = controller_from_args(args, calibration or vehicle)
     lo, hi = _geofence(args.geofence)
-    safety = SafetyConfig(geofence_min=lo, geofence_max=hi, max_tilt_deg=args.max_tilt,
+    safety = SafetyConfig(geofence_min=lo, geofence_max=hi, max_tilt_deg=args.max_tilt, stale_periods=args.stale_periods,
                           battery_range=None if args.link == "sim" else vehicle.battery_range)
     link = open_link(args.link, vehicle=vehicle, calibration=calibration, effects=effects_from_args(args.effects, vehicle),
                      seed=args.seed, rate_hz=args.rate_hz, on_ground=args.takeoff,
