@@ -241,7 +241,7 @@ class Simulator:
             thrust_cmd, rate_sp = cmd_queue[0, 0], cmd_queue[0, 1:].T
         for _ in range(self.rate_ticks):
             motors, ctrl_state = self.controller(ctrl_state, thrust_cmd, rate_sp, w.T, self.dt_rate)
-            motors = motors.T
+            motors = motors.T.contiguous()  # component-major whatever the controller's layout
             target = torch.sqrt(self.vehicle.thrust_map.thrust(motors, vbat) * self._inv_k_f_nominal)
             if self._symmetric_motors:
                 alpha = self._alpha_up
@@ -392,15 +392,16 @@ class _Trace:
 class _CompiledPeriod:
     """The compiled control period of one simulator: a :class:`_Trace` per configuration and input layout.
 
-    A step whose inputs are the previous step's outputs (the usual case) reuses the previous trace after an
-    identity check; anything else (a replaced state tensor, a command of another dtype or layout, changed
-    parameters) looks the layout up and traces it if it is new.
+    A step whose inputs are the previous step's outputs (the usual case) takes the trace for the layout of
+    those outputs (found once per trace) after an identity check; anything else (a replaced state tensor, a
+    command of another dtype or layout, changed parameters) looks its layout up and traces it if it is new.
     """
 
     def __init__(self, sim: Simulator):
         self.sim = sim
         self.traces: dict[tuple, _Trace] = {}
-        self.last: tuple | None = None  # (output tensors, command layout, trace) of the previous step
+        self.successor: dict[int, _Trace] = {}  # id(trace) -> the trace that takes its outputs as inputs
+        self.last: tuple | None = None  # (output tensors, command layout, trace for them) of the previous step
 
     def __call__(self, args: tuple):
         state, ctrl, thrust, rates, queue = args
@@ -411,15 +412,22 @@ class _CompiledPeriod:
                 and cmd_layout == last[1] and last[2].constants_unchanged()):
             trace = last[2]
         else:
-            sim = self.sim
-            key = (sim._symmetric_motors, sim._diagonal, tuple(_layout(x) for x in _flatten(args)))
-            trace = self.traces.get(key)
-            if trace is None or not trace.constants_unchanged():
-                trace = self.traces[key] = _Trace(sim, args)
+            trace = self._trace(args)
         out = trace(args)
         state, ctrl, _, _, queue = out
-        self.last = ((*state, *ctrl) if queue is None else (*state, *ctrl, queue), cmd_layout, trace)
+        nxt = self.successor.get(id(trace))
+        if nxt is None or not nxt.constants_unchanged():
+            nxt = self.successor[id(trace)] = self._trace((state, ctrl, thrust, rates, queue))
+        self.last = ((*state, *ctrl) if queue is None else (*state, *ctrl, queue), cmd_layout, nxt)
         return out
+
+    def _trace(self, args: tuple) -> _Trace:
+        sim = self.sim
+        key = (sim._symmetric_motors, sim._diagonal, tuple(_layout(x) for x in _flatten(args)))
+        trace = self.traces.get(key)
+        if trace is None or not trace.constants_unchanged():
+            trace = self.traces[key] = _Trace(sim, args)
+        return trace
 
 
 def _layout(x: torch.Tensor) -> tuple:
