@@ -109,3 +109,12 @@ def test_log_reader_errors(tmp_path):
     (tmp_path / "empty.csv").write_text("")
     with pytest.raises(InputError, match="empty"):
         read_flight_log(tmp_path / "empty.csv")
+
+
+def test_stop_before_the_first_row_reports_the_reason(tmp_path, vehicle):
+    # the start (0, 0, 1) is outside this box: the monitor stops the flight in its first period
+    s = fly(SimLink(vehicle), GeometricController(vehicle), make_trajectory("figure8", "normal"),
+            FlyOptions(out_dir=tmp_path, name="z"), SafetyConfig(geofence_max=(3.0, 3.0, 0.5)), {})
+    assert s.result.steps == 0 and "geofence breach" in s.result.reason
+    assert s.metrics is None and s.plot_path is None
+    assert read_flight_log.__name__ and s.log_path.is_file()  # the header and sidecar are written

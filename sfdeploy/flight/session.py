@@ -78,6 +78,8 @@ def fly(link: Link, controller: Controller, track: Trajectory, options: FlyOptio
         raise
     result = run_flight(link, controller, plan, writer, SafetyMonitor(safety, controller.control_period),
                         period=controller.control_period, on_tick=on_tick, connect=False)
+    if result.steps == 0:  # stopped before the first row: nothing to score, the reason says why
+        return FlySummary(result, None, log_path, None, plan)
     metrics, png = score_and_plot(log_path, plan, options, title=f"{track.name}: {controller.name}")
     return FlySummary(result, metrics, log_path, png, plan)
 
@@ -86,8 +88,6 @@ def score_and_plot(log_path: Path, plan: FlightPlan, options: FlyOptions, title:
                    ) -> tuple[TrialMetrics | None, Path | None]:
     """MED over the tracking phase after ``skip_laps`` laps, and the path figure beside the log."""
     log = read_flight_log(log_path)
-    if len(log) == 0:
-        return None, None
     t = log["t"]
     pos = log.stack("x", "y", "z")
     ref = log.stack("ref_x", "ref_y", "ref_z")
