@@ -117,4 +117,4 @@ def test_stop_before_the_first_row_reports_the_reason(tmp_path, vehicle):
             FlyOptions(out_dir=tmp_path, name="z"), SafetyConfig(geofence_max=(3.0, 3.0, 0.5)), {})
     assert s.result.steps == 0 and "geofence breach" in s.result.reason
     assert s.metrics is None and s.plot_path is None
-    assert read_flight_log.__name__ and s.log_path.is_file()  # the header and sidecar are written
+    assert s.log_path.is_file() and s.log_path.with_suffix(".yaml").is_file()  # header and sidecar written
