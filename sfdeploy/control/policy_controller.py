@@ -9,6 +9,8 @@ from ..policy.observation import observe
 from ..trajectories import Trajectory
 from ..types import CTBR, State
 
+WARM_UP_CALLS = 3  # TorchScript's profiling executor has optimised the graph after two runs
+
 
 class PolicyController:
     """Runs a loaded policy (TorchScript or eager) under its own metadata.
@@ -25,8 +27,16 @@ class PolicyController:
         self.device = next(policy.module.parameters()).device
         self.module = _frozen(policy.module)
 
+    @torch.inference_mode()
     def reset(self, batch_size: int) -> None:
-        """The SimpleFlight actor is stateless."""
+        """The SimpleFlight actor is stateless; this warms the network up instead.
+
+        TorchScript's profiling executor optimises a graph on its first calls (tens of ms at a
+        batch of one): those calls happen here, before a flight loop starts its clock.
+        """
+        obs = torch.zeros(batch_size, self.meta.observation.dim, device=self.device)
+        for _ in range(WARM_UP_CALLS):
+            self.module(obs)
 
     @torch.inference_mode()
     def act(self, state: State, traj: Trajectory, t: torch.Tensor) -> CTBR:

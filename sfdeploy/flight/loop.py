@@ -87,9 +87,9 @@ def run_flight(link: Link, controller: Controller, plan: FlightPlan, writer: Fli
     refs = plan.position(times.unsqueeze(0))[0].tolist()  # the reference of every period, for the log
     reason, completed, error = "plan complete", False, None
     try:
+        controller.reset(1)  # before connecting: a policy's warm-up must not delay the first setpoints
         if connect:
             link.connect()
-        controller.reset(1)
         t0 = time.perf_counter()
         last = None
         for k in range(n_steps):
