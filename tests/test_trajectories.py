@@ -107,3 +107,19 @@ def test_stacked_trajectories_match_their_parts_exactly():
         expected = torch.cat([getattr(p, method)(r) for p, r in zip(parts, rows)])
         assert torch.equal(getattr(st, method)(t), expected), method
         assert torch.equal(getattr(st, method)(t[:, 7]), expected[:, 7]), method
+
+
+def test_kinematics_of_a_cubic_from_one_stencil():
+    """x(t) = 0.5 t^3 on one segment: v = 1.5 t^2, a = 3 t, jerk = 3 (float32 positions: FD tolerances)."""
+    from sfdeploy.trajectories.base import PiecewisePolynomial
+    knots = torch.tensor([0.0, 10.0]).expand(1, 3, 2)
+    coeffs = torch.zeros(1, 3, 1, 4)
+    coeffs[0, 0, 0, 3] = 0.5
+    traj = PiecewisePolynomial(knots, coeffs, 10.0, "cubic")
+    t = torch.tensor([2.0], dtype=torch.float64)
+    p, v, a, j = traj.kinematics(t)
+    assert p[0, 0].item() == pytest.approx(4.0, rel=1e-6)
+    assert v[0, 0].item() == pytest.approx(6.0, rel=1e-3)
+    assert a[0, 0].item() == pytest.approx(6.0, rel=1e-3)
+    assert j[0, 0].item() == pytest.approx(3.0, rel=0.05)
+    assert torch.equal(p, traj.position(t)) and torch.allclose(a, traj.acceleration(t))

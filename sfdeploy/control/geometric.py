@@ -37,11 +37,7 @@ class GeometricController:
     @torch.inference_mode()
     def act(self, state: State, traj: Trajectory, t: torch.Tensor) -> CTBR:
         dev = state.p.device
-        p_ref = traj.position(t).to(dev)
-        v_ref = traj.velocity(t).to(dev)
-        a_ref = traj.acceleration(t).to(dev)
-        h = 0.02
-        jerk = ((traj.acceleration(t + h) - traj.acceleration(t - h)) / (2 * h)).to(dev)
+        p_ref, v_ref, a_ref, jerk = (x.to(dev) for x in traj.kinematics(t))
         up = torch.tensor([0.0, 0.0, self.g], device=dev)
         a_cmd = a_ref - self.kp.to(dev) * (state.p - p_ref) - self.kv.to(dev) * (state.v - v_ref) + up
         R = quat_to_rotmat(state.q)

@@ -33,6 +33,16 @@ class Trajectory:
         ahead, here, behind = self._positions_around(t, (h, 0.0, -h))
         return (ahead - 2 * here + behind) / (h * h)
 
+    def kinematics(self, t: torch.Tensor, h_v: float = 1e-3, h: float = 1e-2) -> tuple[torch.Tensor, ...]:
+        """(position m, velocity m/s, acceleration m/s^2, jerk m/s^3) at ``t`` from one call to
+        :meth:`position`: the velocity and acceleration as :meth:`velocity` and :meth:`acceleration`
+        (steps ``h_v``, ``h``), the jerk as the central difference of accelerations at t +- 2h
+        (a stencil over +-3h, which smooths the corners of piecewise-linear references)."""
+        p3, p2, p1, pv, p0, mv, m1, m2, m3 = self._positions_around(
+            t, (3 * h, 2 * h, h, h_v, 0.0, -h_v, -h, -2 * h, -3 * h))
+        jerk = ((p3 - 2 * p2 + p1) - (m1 - 2 * m2 + m3)) / (4 * h ** 3)
+        return p0, (pv - mv) / (2 * h_v), (p1 - 2 * p0 + m1) / (h * h), jerk
+
     def _positions_around(self, t: torch.Tensor, offsets: tuple[float, ...]) -> tuple[torch.Tensor, ...]:
         """position(t + o) for each offset o, from one call to :meth:`position` (shapes as for ``t``)."""
         tt, single = _as_batched(t, self.batch_size)
