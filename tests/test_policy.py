@@ -9,6 +9,7 @@ import torch
 from sfdeploy.errors import InputError, UnsafeCheckpointError
 from sfdeploy.policy import ActionScaling, ObservationSpec, export_bundle, load_policy
 from sfdeploy.policy.checkpoint import actor_from_checkpoint, load_checkpoint
+from sfdeploy.policy.export import export_difference
 from sfdeploy.policy.observation import build_observation
 from sfdeploy.policy.safe_load import safe_torch_load
 from sfdeploy.policy.simpleflight_import import import_simpleflight
@@ -57,7 +58,7 @@ def test_torchscript_export_matches_eager(tmp_path, simpleflight_checkpoint, veh
     obs = torch.randn(10_000, 42, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         diff = (ts.module(obs) - actor(obs)).abs().max().item()
-    assert diff < 1e-6
+    assert diff < 1e-6 and export_difference(bundle, actor) == diff
     again = actor_from_checkpoint(load_checkpoint(bundle / "checkpoint.pt"))
     assert all(torch.equal(a, b) for a, b in zip(again.state_dict().values(), actor.state_dict().values()))
 

@@ -7,7 +7,8 @@ import argparse
 from rich.table import Table
 
 from ..paths import DEFAULT_POLICY, DEFAULT_VEHICLE, SIMPLEFLIGHT_CHECKPOINT, display, resolve
-from ..policy import export_bundle, load_policy
+from ..policy import load_policy
+from ..policy.export import checked_export
 from ..policy.checkpoint import actor_from_checkpoint, load_checkpoint
 from ..policy.simpleflight_import import import_simpleflight
 from .common import console, print_json, vehicle_from_args
@@ -36,17 +37,23 @@ def run_import(args: argparse.Namespace) -> int:
     meta, actor = import_simpleflight(resolve(args.checkpoint), vehicle)
     meta.provenance["command"] = (f"sfdeploy policy import {display(args.checkpoint)} --vehicle {display(args.vehicle)} "
                                   f"-o {display(args.out)}")
-    out = export_bundle(args.out, meta, actor)
+    out, diff = checked_export(args.out, meta, actor)
     console.print(f"imported {args.checkpoint} (sha256 {meta.provenance['sha256'][:12]}…, "
                   f"{'matches' if meta.provenance['sha256_matches_release'] else 'differs from'} the release)")
     console.print(f"bundle: {out}/ (policy.ts, metadata.json, checkpoint.pt)")
+    console.print(_export_line(diff))
     return 0
+
+
+def _export_line(diff: float) -> str:
+    return f"TorchScript vs network: max |action difference| {diff:.1e} on 10,000 random observations"
 
 
 def run_export(args: argparse.Namespace) -> int:
     data = load_checkpoint(resolve(args.checkpoint))
-    out = export_bundle(args.out, data["metadata"], actor_from_checkpoint(data), extra=data.get("extra"))
+    out, diff = checked_export(args.out, data["metadata"], actor_from_checkpoint(data), extra=data.get("extra"))
     console.print(f"bundle: {out}/ (policy.ts, metadata.json, checkpoint.pt)")
+    console.print(_export_line(diff))
     return 0
 
 

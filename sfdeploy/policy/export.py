@@ -19,6 +19,7 @@ from .checkpoint import actor_from_checkpoint, load_checkpoint, save_checkpoint
 from .metadata import PolicyMetadata
 from .network import Actor
 
+EXPORT_TOLERANCE = 1e-6  # max |TorchScript - eager| action difference an export may have
 TS_NAME = "policy.ts"
 META_NAME = "metadata.json"
 CKPT_NAME = "checkpoint.pt"
@@ -46,6 +47,25 @@ def export_bundle(out_dir: str | Path, metadata: PolicyMetadata, actor: Actor, c
     scripted.save(str(d / TS_NAME), _extra_files={META_NAME: meta_json})
     (d / META_NAME).write_text(meta_json + "\n")
     return d
+
+
+def export_difference(bundle: str | Path, actor: Actor, n: int = 10_000, seed: int = 0) -> float:
+    """Max |action| difference between a bundle's ``policy.ts`` and the eager ``actor`` over ``n``
+    random standard-normal observations (actions in [-1, 1])."""
+    ts = load_policy(bundle)
+    obs = torch.randn(n, ts.metadata.observation.dim, generator=torch.Generator().manual_seed(seed))
+    with torch.no_grad():
+        return (ts.module(obs) - actor.cpu().eval()(obs)).abs().max().item()
+
+
+def checked_export(out_dir: str | Path, metadata: PolicyMetadata, actor: Actor, **kwargs) -> tuple[Path, float]:
+    """:func:`export_bundle`, then :func:`export_difference`; an export beyond ``EXPORT_TOLERANCE`` is an error."""
+    d = export_bundle(out_dir, metadata, actor, **kwargs)
+    diff = export_difference(d, actor)
+    if not diff < EXPORT_TOLERANCE:
+        raise InputError(f"export {d}: TorchScript actions differ from the network's by {diff:.2e} "
+                         f"(tolerance {EXPORT_TOLERANCE:g})")
+    return d, diff
 
 
 def load_policy(path: str | Path, device: str | torch.device = "cpu") -> LoadedPolicy:
