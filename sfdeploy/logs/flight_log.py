@@ -12,7 +12,6 @@ readable file; the sidecar is written at the start and completed at the end.
 
 from __future__ import annotations
 
-import csv
 import io
 import math
 import re
@@ -23,6 +22,7 @@ import numpy as np
 import yaml
 
 from ..errors import InputError
+from .csv_text import open_csv
 
 REQUIRED_COLUMNS = (
     "t", "x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz",
@@ -139,13 +139,7 @@ def read_flight_log(path: str | Path) -> FlightLog:
     A final line cut short by a crash is dropped with a note in ``meta['truncated_rows']``.
     """
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"flight log {p}: not found")
-    text = p.read_text(errors="replace")
-    if not text.strip():
-        raise InputError(f"flight log {p}: empty file")
-    reader = csv.reader(io.StringIO(text))
-    header = [h.strip() for h in next(reader)]
+    text, header, reader = open_csv(p, f"flight log {p}")
     missing = [c for c in REQUIRED_COLUMNS if c not in header]
     if missing:
         raise InputError(f"flight log {p}: missing column {missing[0]!r}")

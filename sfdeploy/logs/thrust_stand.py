@@ -14,14 +14,13 @@ thrust N (total of all motors on the stand), torque N m.
 
 from __future__ import annotations
 
-import csv
-import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from .csv_text import open_csv
 from ..units import grams_to_newtons, milliseconds_to_seconds, millivolts_to_volts, pwm_to_fraction, rpm_to_rad_s
 
 _IDENTITY = None
@@ -125,13 +124,7 @@ def read_thrust_stand(path: str | Path, columns: str | dict | None = None,
     (an ``rpm`` entry means at least one rpm column). Raises InputError naming the problem."""
     p = Path(path)
     where = f"thrust-stand file {p}"
-    if not p.is_file():
-        raise InputError(f"{where}: not found")
-    text = p.read_text(errors="replace")
-    if not text.strip():
-        raise InputError(f"{where}: empty file")
-    reader = csv.reader(io.StringIO(text))
-    header = [h.strip() for h in next(reader)]
+    _, header, reader = open_csv(p, where)
     rows = [r for r in reader if any(c.strip() for c in r)]
     index = {h: j for j, h in enumerate(header)}
     if columns:
