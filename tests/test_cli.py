@@ -28,7 +28,7 @@ def test_fly_figure8_json(tmp_path):
     code, out, err = run_cli("fly", "--traj", "figure8", "--laps", "2", "--json", "-o", str(tmp_path))
     assert code == 0, err
     res = json.loads(out)
-    assert res["completed"] and not res["crashed"] and res["med_m"] < 0.035
+    assert res["completed"] and not res["crashed"] and res["failure"] is None and res["med_m"] < 0.035
     assert Path(res["log"]).is_file() and Path(res["plot"]).is_file()
 
 

@@ -96,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
     out = {
         "trajectory": args.traj, "speed": speed, "laps": args.laps if track.lap_time else None,
         "med_m": None if m is None else m.med, "max_error_m": None if m is None else m.max_error,
-        "crashed": None if m is None else m.failed, "completed": res.completed, "reason": res.reason,
+        "crashed": None if m is None else m.failed, "failure": None if m is None else (m.reason or None),
+        "completed": res.completed, "reason": res.reason,
         "log": str(summary.log_path), "plot": None if summary.plot_path is None else str(summary.plot_path),
         "steps": res.steps, "wall_time_s": wall, "loop": res.stats.summary(), "controller": controller.name,
     }
@@ -107,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         for col in ("trajectory", "speed", "laps", "MED (m)", "max error (m)", "crashed"):
             table.add_column(col, justify="right")
         table.add_row(args.traj, speed, f"{args.laps:g}" if track.lap_time else "-", fmt_m(out["med_m"]),
-                      fmt_m(out["max_error_m"]), "-" if m is None else ("yes" if m.failed else "no"))
+                      fmt_m(out["max_error_m"]), "-" if m is None else (f"yes ({m.reason})" if m.failed else "no"))
         console.print(table)
         if not res.completed:
             console.print(f"[bold red]flight stopped:[/] {res.reason}")
