@@ -32,12 +32,12 @@ def resolve(path: str | Path) -> Path:
 
 
 def display(path: str | Path) -> str:
-    """A path as people should read it: relative to the repository root when inside it."""
+    """A path as people should read it: relative to the current directory or the repository root when
+    inside one of them, ``../shared/...`` for the reference data beside the repository, else absolute."""
     p = Path(path).resolve()
-    try:
-        return str(p.relative_to(REPO_ROOT))
-    except ValueError:
+    for base, prefix in ((Path.cwd(), ""), (REPO_ROOT, ""), (_SHARED_REFERENCE.parent, "../shared/")):
         try:
-            return "../" + str(p.relative_to(REPO_ROOT.parent))
+            return prefix + str(p.relative_to(base))
         except ValueError:
-            return str(p)
+            continue
+    return str(p)
