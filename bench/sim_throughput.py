@@ -163,8 +163,8 @@ def main() -> None:
             SECTION, "",
             f"`python bench/sim_throughput.py --write`: {header}. Env-steps per second (and time per "
             f"`step`) of one 10 ms control period, best of {args.repeats} interleaved windows of about "
-            f"{args.window:g} s per entry: other jobs shared the 2 cores while this ran, and the best window is the "
-            "least disturbed one.", "",
+            f"{args.window:g} s per entry (the best window is the least disturbed one when other jobs share the "
+            "cores).", "",
             *table, "",
             "What a step is: sfdeploy runs the Crazyflie rate PID and mixer, first-order motors and one "
             "semi-implicit Euler step (100 Hz rate loop, `physics_substeps=1`, the SimpleFlight setting) with "

@@ -9,20 +9,17 @@ Prints a markdown table (and where the rollout time goes); ``--write`` puts it i
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
 import time
-from pathlib import Path
 
 import torch
 
+from benchdoc import DOC, machine_line, write_section
 from sfdeploy.paths import DEFAULT_VEHICLE
 from sfdeploy.train.config import load_config
 from sfdeploy.train.runner import Trainer
 from sfdeploy.vehicle import load_vehicle
 
 SECTION = "## Training throughput"
-DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
 
 def measure(n_envs: int, width: int, steps: int, repeats: int) -> dict:
@@ -57,17 +54,6 @@ def measure(n_envs: int, width: int, steps: int, repeats: int) -> dict:
     return {"rollout": frames / best_r, "update": frames / best_u, "total": frames / (best_r + best_u), "parts": parts}
 
 
-def write_section(body: str) -> None:
-    """Replace (or append) the SECTION of docs/benchmarks.md with ``body``."""
-    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    start = text.find(SECTION + "\n")
-    if start < 0:
-        DOC.write_text(text.rstrip("\n") + "\n\n" + body + "\n")
-        return
-    end = text.find("\n## ", start + len(SECTION))
-    DOC.write_text(text[:start] + body + ("\n" + text[end:] if end >= 0 else "\n"))
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--widths", default="256,64")
@@ -79,9 +65,8 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     lines = [SECTION, "",
-             f"`python bench/train_throughput.py --threads {args.threads}` on {datetime.date.today().isoformat()} "
-             f"(2-core AMD EPYC VM, torch {torch.__version__} CPU, {torch.get_num_threads()} thread(s), load average "
-             f"{os.getloadavg()[0]:.1f} at the start: other jobs were sharing the two cores). One iteration = rollout "
+             f"`python bench/train_throughput.py --threads {args.threads}`: {machine_line(torch.get_num_threads())}. "
+             "One iteration = rollout "
              f"of {args.steps} steps of every env (simulator, observation, reward, resets, actor sampling) + PPO update "
              "(critic values, GAE, 4 epochs x 16 minibatches, actor and critic). Best of "
              f"{args.repeats}. The last four columns are ms per call at that batch size.", "",
@@ -99,7 +84,7 @@ def main() -> None:
                          f"{p['env step (sim + reward + resets)']:.2f} |")
             print(lines[-1], flush=True)
     if args.write:
-        write_section("\n".join(lines) + "\n")
+        write_section(SECTION, "\n".join(lines))
         print(f"written to {DOC}")
 
 
