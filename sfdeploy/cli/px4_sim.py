@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     if not 1 <= args.port <= 65535:
         raise InputError(f"--port {args.port}: expected 1..65535")
     vehicle = vehicle_from_args(args.vehicle)
-    if vehicle.rate_controller.kind != "px4_rate":
+    if vehicle.platform != "px4":
         raise InputError(f"--vehicle {args.vehicle}: its rate controller is {vehicle.rate_controller.kind}, "
                          "px4-sim needs a px4_rate vehicle such as calibration/air.yaml")
     config = Px4SimConfig(offboard_loss_timeout=args.offboard_loss_timeout, offboard_loss_action=args.offboard_loss_action,

@@ -108,7 +108,7 @@ class CrazyflieLink(Link):
     def __init__(self, uri: str, vehicle: VehicleModel, *, param_sets: tuple[str, ...] = ("simpleflight_rate_mode",),
                  state_source: str = "onboard", mocap: str | None = None, cache_dir: Path | str | None = None,
                  connect_timeout: float = 10.0, converge_timeout: float = 10.0):
-        if vehicle.rate_controller.kind != "crazyflie_pid":
+        if vehicle.platform != "crazyflie":
             raise LinkError(f"vehicle {vehicle.name!r} is not a Crazyflie model (its rate controller is "
                             f"{vehicle.rate_controller.kind}): its thrust curve cannot drive a Crazyflie")
         if state_source not in ("onboard", "mocap"):

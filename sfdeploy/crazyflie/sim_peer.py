@@ -140,7 +140,7 @@ class SimCrazyflie:
     def __init__(self, vehicle: VehicleModel, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
                  faults: FaultConfig | None = None, effects: dict | None = None, seed: int = 0,
                  start: tuple[float, float, float] = (0.0, 0.0, 0.0), dt: float = 0.002):
-        if vehicle.rate_controller.kind != "crazyflie_pid":
+        if vehicle.platform != "crazyflie":
             raise InputError(f"--vehicle {vehicle.name}: not a Crazyflie model (rate controller "
                              f"{vehicle.rate_controller.kind}); sim-server simulates a Crazyflie")
         self.vehicle = vehicle

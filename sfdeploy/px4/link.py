@@ -88,7 +88,7 @@ class Px4Link(Link):
 
     def __init__(self, uri: str, vehicle: VehicleModel, options: Px4LinkOptions | None = None,
                  thrust: Px4Thrust | None = None):
-        if vehicle.rate_controller.kind != "px4_rate":
+        if vehicle.platform != "px4":
             raise InputError(f"vehicle {vehicle.name} is not a PX4 vehicle model (rate controller "
                              f"{vehicle.rate_controller.kind}): give --vehicle calibration/air.yaml or a bundle from "
                              "'sfdeploy export --platform air'")

@@ -22,7 +22,8 @@ from ..errors import InputError
 from ..units import GRAVITY, deg_to_rad
 from .thrust_map import ThrustMap
 
-RATE_CONTROLLER_KINDS = ("crazyflie_pid", "px4_rate")
+PLATFORM_OF_RATE_CONTROLLER = {"crazyflie_pid": "crazyflie", "px4_rate": "px4"}  # the flight stack a model is for
+RATE_CONTROLLER_KINDS = tuple(PLATFORM_OF_RATE_CONTROLLER)
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,11 @@ class VehicleModel:
     provenance: dict = field(default_factory=dict)  # field -> {source, date, method}
 
     # -- derived quantities -------------------------------------------------
+    @property
+    def platform(self) -> str:
+        """The flight stack this model is for ("crazyflie" or "px4"), from its onboard rate controller."""
+        return PLATFORM_OF_RATE_CONTROLLER[self.rate_controller.kind]
+
     @property
     def gravity(self) -> float:
         """m/s^2."""
