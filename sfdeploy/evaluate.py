@@ -138,3 +138,11 @@ def evaluate(controller: Controller, vehicle: VehicleModel, cases: tuple[Case, .
         row += traj.batch_size
         results.append(score_case(case, traj, Rollout(ro.t[:n], ro.pos[rows, :n], ro.ref[rows, :n])))
     return results
+
+
+def error_rows(results: list[CaseResult]) -> list[tuple[str, list[str]]]:
+    """The rows of one controller in the eval table: x-y MED, 3-D MED, mean altitude error (m)."""
+    return [("MED x-y", [r.summary.format() for r in results]),
+            ("MED 3-D", [r.summary.format_3d() for r in results]),
+            ("z mean", ["-" if r.summary.failures == r.summary.trials else f"{r.summary.z_mean:+.3f}"
+                        for r in results])]

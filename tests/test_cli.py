@@ -29,6 +29,8 @@ def test_fly_figure8_json(tmp_path):
     assert code == 0, err
     res = json.loads(out)
     assert res["completed"] and not res["crashed"] and res["failure"] is None and res["med_m"] < 0.035
+    assert res["med_xy_m"] == res["med_m"] and res["med_xy_m"] <= res["med_3d_m"] < 0.05
+    assert 0.005 < res["z_mean_m"] < 0.035 and abs(res["z_mean_m"]) <= res["z_max_m"]  # released: ~1.9 cm high
     assert Path(res["log"]).is_file() and Path(res["plot"]).is_file()
 
 

@@ -94,6 +94,24 @@ def test_med_and_failures():
     assert s.failures == 1 and s.mean == pytest.approx(0.03) and s.format() == "0.030 (0.000) (1/2 failed)"
 
 
+def test_altitude_errors_beside_the_xy_med():
+    """0.03 m beside and 0.04 m above the reference for the first half, 0.04 m below for the second: the x-y MED
+    sees 0.03 m, the 3-D MED 0.05 m, the mean altitude error 0 and the max altitude error 0.04 m."""
+    ref = np.zeros((100, 3))
+    ref[:, 2] = 1.0
+    pos = ref.copy()
+    pos[:, 0] = 0.03
+    pos[:50, 2] += 0.04
+    pos[50:, 2] -= 0.04
+    m = trial_metrics(pos, ref, np.ones(100, bool))
+    assert (m.med, m.med_3d, m.z_max) == pytest.approx((0.03, 0.05, 0.04)) and m.z_mean == pytest.approx(0.0, abs=1e-12)
+    high = trial_metrics(pos[:50], ref[:50], np.ones(50, bool))
+    assert high.z_mean == pytest.approx(0.04)  # signed: actual - reference, above is positive
+    s = summarize([m, high]).to_dict()
+    assert s["med_xy_m"] == s["med_m"] == pytest.approx(0.03) and s["med_3d_m"] == pytest.approx(0.05)
+    assert s["z_mean_m"] == pytest.approx(0.02) and s["z_max_m"] == pytest.approx(0.04)
+
+
 def test_stacked_trajectories_match_their_parts_exactly():
     parts = [make_trajectory("figure8", "slow"), make_trajectory("figure8", "fast", laps=3),
              make_trajectory("polynomial", batch_size=2, seed=1), make_trajectory("pentagram", "fast"),

@@ -65,10 +65,11 @@ def controller_from_args(args: argparse.Namespace, vehicle: VehicleModel):
     return PolicyController(load_policy(resolve(args.policy), device=device))
 
 
-def fmt_m(x: float | None) -> str:
-    if x is None:
+def fmt_m(x: float | None, signed: bool = False) -> str:
+    """A length in m for a table: 4 decimals (with its sign when ``signed``), ``-`` when unknown."""
+    if x is None or math.isnan(x):
         return "-"
-    return "inf" if math.isinf(x) else f"{x:.4f}"
+    return "inf" if math.isinf(x) else (f"{x:+.4f}" if signed else f"{x:.4f}")
 
 
 def json_safe(obj: object) -> object:

@@ -8,7 +8,7 @@ from rich.progress import Progress
 from rich.table import Table
 
 from ..control import GeometricController
-from ..evaluate import BENCHMARK, evaluate
+from ..evaluate import BENCHMARK, error_rows, evaluate
 from .common import (add_controller_args, add_effects_arg, add_vehicle_arg, console, controller_from_args,
                      effects_from_args, print_json, vehicle_from_args)
 
@@ -49,10 +49,13 @@ def run(args: argparse.Namespace) -> int:
         table = Table(title=f"MED (m), mean (std) — vehicle {vehicle.name}"
                       + (f", effects {', '.join(effects)}" if effects else ""))
         table.add_column("controller")
+        table.add_column("error")
         for case in BENCHMARK:
             table.add_column(case.label, justify="right")
         for name, res in results.items():
-            table.add_row(name, *[r.summary.format() for r in res])
+            for i, (label, cells) in enumerate(error_rows(res)):
+                table.add_row(name if i == 0 else "", label, *cells)
         console.print(table)
     failed = any(r.summary.failures for res in results.values() for r in res)
     return 0 if not failed else 3
+

@@ -12,6 +12,7 @@ from rich.table import Table
 from ..flight.safety import SafetyConfig
 from ..flight.session import FlyOptions, fly
 from ..links import open_link
+from ..metrics import flight_errors
 from ..paths import DEFAULT_VEHICLE, resolve
 from ..trajectories import TRAJECTORIES, make_trajectory
 from .common import (add_controller_args, add_effects_arg, add_vehicle_arg, console, controller_from_args,
@@ -95,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     speed = args.speed or {"figure8": "normal", "pentagram": "slow"}.get(args.traj, "-")
     out = {
         "trajectory": args.traj, "speed": speed, "laps": args.laps if track.lap_time else None,
-        "med_m": None if m is None else m.med, "max_error_m": None if m is None else m.max_error,
+        **flight_errors(m),
         "crashed": None if m is None else m.failed, "failure": None if m is None else (m.reason or None),
         "completed": res.completed, "reason": res.reason,
         "log": str(summary.log_path), "plot": None if summary.plot_path is None else str(summary.plot_path),
@@ -104,11 +105,12 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
     else:
-        table = Table(title=f"sfdeploy fly — {controller.name} over {link.name}")
-        for col in ("trajectory", "speed", "laps", "MED (m)", "max error (m)", "crashed"):
+        table = Table(title=f"sfdeploy fly — {controller.name} over {link.name} (errors in m)")
+        for col in ("trajectory", "speed", "laps", "MED x-y", "MED 3-D", "z mean", "max x-y", "crashed"):
             table.add_column(col, justify="right")
-        table.add_row(args.traj, speed, f"{args.laps:g}" if track.lap_time else "-", fmt_m(out["med_m"]),
-                      fmt_m(out["max_error_m"]), "-" if m is None else (f"yes ({m.reason})" if m.failed else "no"))
+        table.add_row(args.traj, speed, f"{args.laps:g}" if track.lap_time else "-", fmt_m(out["med_xy_m"]),
+                      fmt_m(out["med_3d_m"]), fmt_m(out["z_mean_m"], signed=True), fmt_m(out["max_error_m"]),
+                      "-" if m is None else (f"yes ({m.reason})" if m.failed else "no"))
         console.print(table)
         if not res.completed:
             console.print(f"[bold red]flight stopped:[/] {res.reason}")

@@ -115,11 +115,12 @@ def run(args: argparse.Namespace) -> int:
                   f"{state.wall_time / 60:.1f} min -> {display(out)}")
     if results:
         table = Table(title=f"sfdeploy eval of {trainer.name} — vehicle {vehicle.name}")
-        for col in ("case", "MED (m), mean (std)", "max error (m)", "failures"):
+        for col in ("case", "MED x-y (m), mean (std)", "MED 3-D (m)", "z mean (m)", "max error (m)", "failures"):
             table.add_column(col, justify="left" if col == "case" else "right")
         for r in results[trainer.name]:
             s = r.summary
-            table.add_row(r.case.label, s.format(), f"{s.max_error:.3f}", f"{s.failures}/{s.trials}")
+            z = "-" if s.failures == s.trials else f"{s.z_mean:+.3f}"
+            table.add_row(r.case.label, s.format(), s.format_3d(), z, f"{s.max_error:.3f}", f"{s.failures}/{s.trials}")
         console.print(table)
         if any(r.summary.failures for r in results[trainer.name]):
             return 3

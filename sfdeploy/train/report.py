@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..evaluate import CaseResult
+from ..evaluate import CaseResult, error_rows
 from ..plots import _pyplot
 
 CURVE_NAME = "training_curve.png"
@@ -47,12 +47,14 @@ def plot_training_curve(rows: list[dict], out: str | Path, title: str) -> Path:
 
 
 def eval_table_markdown(results: dict[str, list[CaseResult]]) -> str:
-    """A markdown table: one row per controller, one column per benchmark case, MED mean (std) in m."""
+    """A markdown table: per controller a row of x-y MED, of 3-D MED (mean (std)) and of mean altitude error,
+    one column per benchmark case, m."""
     first = next(iter(results.values()))
-    lines = ["| controller | " + " | ".join(r.case.label for r in first) + " |",
-             "|---|" + "---|" * len(first)]
+    lines = ["| controller | error | " + " | ".join(r.case.label for r in first) + " |",
+             "|---|---|" + "---|" * len(first)]
     for name, res in results.items():
-        lines.append(f"| {name} | " + " | ".join(r.summary.format() for r in res) + " |")
+        for i, (label, cells) in enumerate(error_rows(res)):
+            lines.append(f"| {name if i == 0 else ''} | {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -74,7 +76,7 @@ def write_readme(out_dir: str | Path, name: str, command: str, vehicle_name: str
     if config_lines:
         text += ["Configuration (differences from the recipe defaults):", ""] + [f"- `{c}`" for c in config_lines] + [""]
     if results:
-        text += ["`sfdeploy eval` (simulator, MED in m, mean (std)):", "", eval_table_markdown(results), ""]
+        text += ["`sfdeploy eval` (simulator, MED x-y and 3-D in m, mean (std); z mean = mean of z - z_ref):", "", eval_table_markdown(results), ""]
     p = d / "README.md"
     p.write_text("\n".join(text))
     return p
