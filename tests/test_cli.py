@@ -63,7 +63,7 @@ def test_malformed_vehicle_and_bad_checkpoints(tmp_path):
     cut = tmp_path / "cut.ts"
     src = Path(__file__).resolve().parents[1] / "policies" / "simpleflight_released" / "policy.ts"
     cut.write_bytes(src.read_bytes()[:5000])
-    assert_one_line_error(*run_cli("fly", "--policy", str(cut))[::2], "truncated")
+    assert_one_line_error(*run_cli("fly", "--policy", str(cut), "--trust-torchscript")[::2], "truncated")
     evil = tmp_path / "evil.pt"
     evil.write_bytes((Path(__file__).parent / "data" / "evil_checkpoint.pt").read_bytes())
     assert_one_line_error(*run_cli("policy", "export", str(evil), "-o", str(tmp_path / "x"))[::2], "refused, it would load posix.system")

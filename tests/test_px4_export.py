@@ -53,7 +53,7 @@ def test_bundle_check_runs_the_policy(bundle, tmp_path):
     assert c["hover_px4_thrust"] == pytest.approx(c["px4_hover_thrust"], rel=0.15)
     broken = tmp_path / "broken"
     broken.mkdir()
-    for f in ("policy.ts", "metadata.json", "vehicle.yaml"):
+    for f in ("checkpoint.pt", "metadata.json", "vehicle.yaml"):
         (broken / f).write_bytes((bundle / f).read_bytes())
     with pytest.raises(InputError, match="no px4_thrust.yaml"):
         check_bundle(broken)

@@ -24,10 +24,18 @@ def add_vehicle_arg(p: argparse.ArgumentParser, help: str = "vehicle model YAML"
 
 def add_controller_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", default=str(DEFAULT_POLICY),
-                   help="policy bundle directory, policy.ts or checkpoint.pt (default: the released SimpleFlight policy)")
+                   help="policy bundle directory or checkpoint.pt (a policy.ts only with --trust-torchscript; default: the "
+                        "released SimpleFlight policy)")
+    add_trust_arg(p)
     p.add_argument("--controller", choices=("policy", "baseline"), default="policy",
                    help="fly the policy or the geometric (SE3) baseline")
     p.add_argument("--device", default="cpu", help="torch device for the policy and simulator (cpu, cuda)")
+
+
+def add_trust_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trust-torchscript", action="store_true",
+                   help="allow loading a policy.ts: this RUNS CODE from the file (TorchScript can read and write "
+                        "files); by default only checkpoint.pt (weights) is read and sfdeploy compiles its own")
 
 
 def add_effects_arg(p: argparse.ArgumentParser) -> None:
@@ -62,7 +70,7 @@ def controller_from_args(args: argparse.Namespace, vehicle: VehicleModel):
     device = check_device(args.device)
     if args.controller == "baseline":
         return GeometricController(vehicle)
-    return PolicyController(load_policy(resolve(args.policy), device=device))
+    return PolicyController(load_policy(resolve(args.policy), device=device, trust_torchscript=args.trust_torchscript))
 
 
 def fmt_m(x: float | None, signed: bool = False) -> str:

@@ -11,7 +11,7 @@ from ..policy import load_policy
 from ..policy.export import checked_export
 from ..policy.checkpoint import actor_from_checkpoint, load_checkpoint
 from ..policy.simpleflight_import import import_simpleflight
-from .common import console, print_json, vehicle_from_args
+from .common import add_trust_arg, console, print_json, vehicle_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,9 +26,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     exp.add_argument("checkpoint", help="sfdeploy checkpoint.pt")
     exp.add_argument("-o", "--out", required=True, help="bundle directory to write")
     exp.set_defaults(func=run_export)
-    info = ps.add_parser("info", help="show a policy's metadata")
+    info = ps.add_parser("info", help="show a policy's metadata (read from checkpoint.pt: no code runs)")
     info.add_argument("policy", nargs="?", default=str(DEFAULT_POLICY))
     info.add_argument("--json", action="store_true")
+    add_trust_arg(info)
     info.set_defaults(func=run_info)
 
 
@@ -58,7 +59,7 @@ def run_export(args: argparse.Namespace) -> int:
 
 
 def run_info(args: argparse.Namespace) -> int:
-    pol = load_policy(resolve(args.policy))
+    pol = load_policy(resolve(args.policy), trust_torchscript=args.trust_torchscript)
     m = pol.metadata
     if args.json:
         print_json(m.to_dict())

@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass
 import torch
 
 from ..types import CTBR
+from ..validation import mapping, number
 
 
 @dataclass(frozen=True)
@@ -36,5 +37,10 @@ class ActionScaling:
         return asdict(self)
 
     @staticmethod
-    def from_dict(d: dict) -> "ActionScaling":
-        return ActionScaling(**{k: float(d[k]) for k in ("thrust_full_scale", "max_rate", "thrust_clip")})
+    def from_dict(d: object, field: str = "action") -> "ActionScaling":
+        """Parse and validate the metadata form: full scale 1e-4..1e4 N, max rate 1e-3..100 rad/s, clip 1e-3..1."""
+        d = mapping(d, field)
+        p = field + "."
+        return ActionScaling(thrust_full_scale=number(d, "thrust_full_scale", 1e-4, 1e4, "N", p),
+                             max_rate=number(d, "max_rate", 1e-3, 100.0, "rad/s", p),
+                             thrust_clip=number(d, "thrust_clip", 1e-3, 1.0, "", p))

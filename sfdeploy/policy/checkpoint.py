@@ -43,11 +43,24 @@ def load_checkpoint(path: str | Path) -> dict:
 
 
 def actor_from_checkpoint(data: dict) -> Actor:
-    """Build the actor network described by the metadata and load its weights."""
+    """Build the actor network described by the metadata and load its weights; the weights' shapes are checked
+    against the metadata (observation size, hidden widths) before the network is built."""
     meta: PolicyMetadata = data["metadata"]
+    weights = data.get("actor")
+    if not isinstance(weights, dict) or not all(isinstance(v, torch.Tensor) for v in weights.values()):
+        raise InputError("checkpoint: actor weights are not a mapping of tensors")
+    with torch.device("meta"):  # shapes only, nothing allocated
+        expected = {k: tuple(v.shape) for k, v in Actor(meta.observation.dim, tuple(meta.hidden), 4).state_dict().items()}
+    got = {k: tuple(v.shape) for k, v in weights.items()}
+    if got != expected:
+        key = next((k for k in expected if got.get(k) != expected[k]), None) or next(k for k in got if k not in expected)
+        if key == "input_norm.weight" and key in got:
+            raise InputError(f"checkpoint: the metadata's observation has {meta.observation.dim} values but the network "
+                             f"takes {got[key][0]}")
+        raise InputError(f"checkpoint: actor weight {key} is {got.get(key, 'missing')}, the metadata "
+                         f"(hidden {meta.hidden}, observation {meta.observation.dim}) needs {expected.get(key, 'none')}")
+    if not all(bool(torch.isfinite(v).all()) for v in weights.values()):
+        raise InputError("checkpoint: actor weights hold NaN or infinite values")
     actor = Actor(meta.observation.dim, tuple(meta.hidden), 4)
-    try:
-        actor.load_state_dict(data["actor"])
-    except RuntimeError as e:
-        raise InputError(f"checkpoint: actor weights do not match the metadata ({str(e).splitlines()[0][:100]})") from None
+    actor.load_state_dict(weights)
     return actor.eval()

@@ -2,9 +2,15 @@
 
 A bundle directory holds
 - ``policy.ts``: the TorchScript actor (observation -> action in [-1, 1]^4),
-  with the metadata embedded as the extra file ``metadata.json``;
+  with the metadata embedded as the extra file ``metadata.json``, for runtimes outside sfdeploy;
 - ``metadata.json``: the same metadata, for people and other tools;
-- ``checkpoint.pt``: sfdeploy's checkpoint (weights + metadata) for training/resume.
+- ``checkpoint.pt``: sfdeploy's checkpoint (weights + metadata), what sfdeploy itself loads.
+
+Loading runs no code from the folder: :func:`load_policy` reads ``checkpoint.pt`` with
+``torch.load(weights_only=True)``, validates the metadata, rebuilds the network and compiles
+its own TorchScript. A TorchScript file cannot be made safe to load (its ``forward`` and
+``__setstate__`` are programs that can read and write files), so a ``policy.ts`` is loaded only
+with ``trust_torchscript=True`` (``--trust-torchscript`` on the command line).
 """
 
 import json
@@ -16,6 +22,7 @@ import torch
 
 from ..errors import InputError
 from .checkpoint import actor_from_checkpoint, load_checkpoint, save_checkpoint
+from .safe_load import check_archive
 from .metadata import PolicyMetadata
 from .network import Actor
 
@@ -41,18 +48,16 @@ def export_bundle(out_dir: str | Path, metadata: PolicyMetadata, actor: Actor, c
     d.mkdir(parents=True, exist_ok=True)
     save_checkpoint(d / CKPT_NAME, metadata, actor, critic, extra)
     meta_json = json.dumps(metadata.to_dict(), indent=1)
-    with warnings.catch_warnings():  # TorchScript is deprecated in torch 2.10+, but it is what deployment uses
-        warnings.simplefilter("ignore", DeprecationWarning)
-        scripted = torch.jit.script(actor.cpu().eval())
+    scripted = compile_actor(actor)
     scripted.save(str(d / TS_NAME), _extra_files={META_NAME: meta_json})
     (d / META_NAME).write_text(meta_json + "\n")
     return d
 
 
 def export_difference(bundle: str | Path, actor: Actor, n: int = 10_000, seed: int = 0) -> float:
-    """Max |action| difference between a bundle's ``policy.ts`` and the eager ``actor`` over ``n``
-    random standard-normal observations (actions in [-1, 1])."""
-    ts = load_policy(bundle)
+    """Max |action| difference between the ``policy.ts`` sfdeploy just wrote into ``bundle`` and the eager ``actor``
+    over ``n`` random standard-normal observations (actions in [-1, 1])."""
+    ts = load_torchscript(Path(bundle) / TS_NAME)
     obs = torch.randn(n, ts.metadata.observation.dim, generator=torch.Generator().manual_seed(seed))
     with torch.no_grad():
         return (ts.module(obs) - actor.cpu().eval()(obs)).abs().max().item()
@@ -68,16 +73,34 @@ def checked_export(out_dir: str | Path, metadata: PolicyMetadata, actor: Actor, 
     return d, diff
 
 
-def load_policy(path: str | Path, device: str | torch.device = "cpu") -> LoadedPolicy:
-    """Load a bundle directory, a ``policy.ts`` or an sfdeploy ``checkpoint.pt``."""
+def load_policy(path: str | Path, device: str | torch.device = "cpu", trust_torchscript: bool = False) -> LoadedPolicy:
+    """Load a bundle directory or an sfdeploy ``checkpoint.pt`` (weights only; the network is rebuilt from the
+    metadata and compiled here), or, with ``trust_torchscript``, a ``policy.ts`` (which runs code from the file)."""
     p = Path(path)
     if p.is_dir():
-        p = p / TS_NAME
+        p = next((p / n for n in (CKPT_NAME, TS_NAME) if (p / n).is_file()), p / CKPT_NAME)
     if not p.is_file():
-        raise InputError(f"policy {path}: not found (expected a bundle directory, {TS_NAME} or {CKPT_NAME})")
+        raise InputError(f"policy {path}: not found (expected a bundle directory, {CKPT_NAME} or {TS_NAME})")
     if p.suffix == ".pt":
         data = load_checkpoint(p)
-        return LoadedPolicy(actor_from_checkpoint(data).to(device), data["metadata"], p)
+        return LoadedPolicy(compile_actor(actor_from_checkpoint(data)).to(device), data["metadata"], p)
+    if not trust_torchscript:
+        raise InputError(f"policy {p}: a TorchScript file runs code when loaded, so it is not loaded by default; give "
+                         f"the bundle's {CKPT_NAME}, or pass --trust-torchscript if you trust where it came from")
+    return load_torchscript(p, device)
+
+
+def compile_actor(actor: Actor) -> torch.jit.ScriptModule:
+    """sfdeploy's own TorchScript of ``actor`` (eval mode, CPU): the module :func:`export_bundle` writes as policy.ts."""
+    with warnings.catch_warnings():  # TorchScript is deprecated in torch 2.10+, but it is what deployment uses
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return torch.jit.script(actor.cpu().eval())
+
+
+def load_torchscript(p: Path, device: str | torch.device = "cpu") -> LoadedPolicy:
+    """Load a ``policy.ts`` with its embedded metadata. Runs code from the file: only for files sfdeploy wrote or the
+    user trusts. The metadata is validated and the module tried on one observation before it is returned."""
+    check_archive(p, "policy")
     extra = {META_NAME: ""}
     try:
         with warnings.catch_warnings():
@@ -89,6 +112,20 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu") -> LoadedP
         raise InputError(f"policy {p}: no embedded {META_NAME}; export it with sfdeploy")
     try:
         meta = PolicyMetadata.from_dict(json.loads(extra[META_NAME]))
-    except json.JSONDecodeError:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
         raise InputError(f"policy {p}: embedded {META_NAME} is not valid JSON") from None
+    except InputError as e:
+        raise InputError(f"policy {p}: embedded {e}") from None
+    params = list(module.parameters())
+    if not params:
+        raise InputError(f"policy {p}: the TorchScript module has no parameters (not an sfdeploy actor)")
+    obs = torch.zeros(1, meta.observation.dim, device=params[0].device)
+    try:
+        with torch.inference_mode():
+            action = module(obs)
+    except Exception as e:  # a foreign module can fail in any way; report it in one line
+        raise InputError(f"policy {p}: fails on a {meta.observation.dim}-value observation (the embedded observation "
+                         f"size): {str(e).splitlines()[0][:80] if str(e) else type(e).__name__}") from None
+    if not isinstance(action, torch.Tensor) or tuple(action.shape) != (1, 4) or not bool(torch.isfinite(action).all()):
+        raise InputError(f"policy {p}: a {meta.observation.dim}-value observation does not give 4 finite actions")
     return LoadedPolicy(module.eval(), meta, p)

@@ -16,9 +16,14 @@ from dataclasses import asdict, dataclass
 
 import torch
 
+from ..errors import InputError
 from ..frames import quat_body_axes
 from ..trajectories import Trajectory
 from ..types import State
+from ..validation import integer, mapping, number
+
+OBSERVATION_BOUNDS = {"future_points": (1, 100), "future_spacing": (1e-3, 1.0), "time_repeat": (0, 64),
+                      "episode_time": (0.1, 3600.0)}  # documented limits of the metadata fields (counts, s)
 
 
 @dataclass(frozen=True)
@@ -52,10 +57,22 @@ class ObservationSpec:
         return {**asdict(self), "dim": self.dim, "layout": self.layout()}
 
     @staticmethod
-    def from_dict(d: dict) -> "ObservationSpec":
-        return ObservationSpec(future_points=int(d["future_points"]), future_spacing=float(d["future_spacing"]),
-                               attitude=str(d["attitude"]), time_repeat=int(d.get("time_repeat", 0)),
-                               episode_time=float(d.get("episode_time", 10.0)))
+    def from_dict(d: object, field: str = "observation") -> "ObservationSpec":
+        """Parse and validate the metadata form (bounds in :data:`OBSERVATION_BOUNDS`); a ``dim`` given must agree."""
+        d = mapping(d, field)
+        p = field + "."
+        attitude = d.get("attitude")
+        if attitude not in ("rotmat", "quat"):
+            raise InputError(f"{p}attitude: {attitude!r} is not rotmat or quat")
+        b = OBSERVATION_BOUNDS
+        spec = ObservationSpec(future_points=integer(d, "future_points", *b["future_points"], p),
+                               future_spacing=number(d, "future_spacing", *b["future_spacing"], "s", p),
+                               attitude=attitude, time_repeat=integer(d, "time_repeat", *b["time_repeat"], p, default=0),
+                               episode_time=number(d, "episode_time", *b["episode_time"], "s", p) if "episode_time" in d
+                               else 10.0)
+        if "dim" in d and d["dim"] != spec.dim:
+            raise InputError(f"{p}dim: {d['dim']!r} does not match the layout ({spec.dim} values)")
+        return spec
 
 
 def future_times(spec: ObservationSpec, t: torch.Tensor) -> torch.Tensor:

@@ -17,6 +17,30 @@ import torch
 from ..errors import InputError, UnsafeCheckpointError
 
 
+ARCHIVE_LIMITS = {"file_bytes": 256 * 2**20, "uncompressed_bytes": 256 * 2**20, "entries": 10_000}
+
+
+def check_archive(path: Path, what: str = "checkpoint") -> None:
+    """Refuse a torch zip archive (checkpoint or TorchScript) that is missing, not a zip, or beyond ARCHIVE_LIMITS."""
+    if not path.is_file():
+        raise InputError(f"{what} {path}: not found")
+    size = path.stat().st_size
+    if size > ARCHIVE_LIMITS["file_bytes"]:
+        raise InputError(f"{what} {path}: {size / 2**20:.0f} MiB is larger than the "
+                         f"{ARCHIVE_LIMITS['file_bytes'] // 2**20} MiB limit")
+    try:
+        with zipfile.ZipFile(path) as z:
+            entries = z.infolist()
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError):
+        raise InputError(f"{what} {path}: truncated or not a torch zip archive") from None
+    if len(entries) > ARCHIVE_LIMITS["entries"]:
+        raise InputError(f"{what} {path}: {len(entries)} archive entries, more than {ARCHIVE_LIMITS['entries']}")
+    total = sum(e.file_size for e in entries)
+    if total > ARCHIVE_LIMITS["uncompressed_bytes"]:
+        raise InputError(f"{what} {path}: expands to {total / 2**20:.0f} MiB, more than the "
+                         f"{ARCHIVE_LIMITS['uncompressed_bytes'] // 2**20} MiB limit")
+
+
 class InertObject:
     """Stand-in for a pickled class: keeps the pickled state, runs nothing."""
 
@@ -34,10 +58,7 @@ TENSORDICT_STAND_INS = [
 def safe_torch_load(path: str | Path, extra_globals: list | None = None) -> object:
     """torch.load with weights_only=True on CPU; one-line errors for missing, truncated and unsafe files."""
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"checkpoint {p}: not found")
-    if not zipfile.is_zipfile(p):
-        raise InputError(f"checkpoint {p}: truncated or not a torch zip checkpoint")
+    check_archive(p)
     try:
         with torch.serialization.safe_globals(extra_globals or []):
             return torch.load(p, map_location="cpu", weights_only=True)
