@@ -20,6 +20,7 @@ import yaml
 
 from ..errors import InputError
 from ..units import GRAVITY, deg_to_rad
+from ..validation import number, vector
 from .thrust_map import ThrustMap
 
 PLATFORM_OF_RATE_CONTROLLER = {"crazyflie_pid": "crazyflie", "px4_rate": "px4"}  # the flight stack a model is for
@@ -141,42 +142,13 @@ class VehicleModel:
 # ---------------------------------------------------------------------------
 
 
-def _number(d: dict, key: str, lo: float, hi: float, unit: str, prefix: str = "") -> float:
-    name = prefix + key
-    if key not in d:
-        raise InputError(f"{name}: missing (expected a number in {unit})")
-    v = d[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise InputError(f"{name}: expected a number in {unit}, got {v!r}")
-    if not lo <= v <= hi:
-        raise InputError(f"{name}: {v} {unit} is outside the plausible range {lo}..{hi} {unit}")
-    return float(v)
-
-
-def _vector(d: dict, key: str, n: int, lo: float, hi: float, unit: str, prefix: str = "") -> tuple[float, ...]:
-    name = prefix + key
-    if key not in d:
-        raise InputError(f"{name}: missing (expected a list of {n} numbers in {unit})")
-    v = d[key]
-    if not isinstance(v, list) or len(v) != n:
-        raise InputError(f"{name}: expected a list of {n} numbers in {unit}, got {v!r}")
-    out = []
-    for i, x in enumerate(v):
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise InputError(f"{name}[{i}]: expected a number in {unit}, got {x!r}")
-        if not lo <= x <= hi:
-            raise InputError(f"{name}[{i}]: {x} {unit} is outside the plausible range {lo}..{hi} {unit}")
-        out.append(float(x))
-    return tuple(out)
-
-
 def _inertia(d: dict) -> tuple[tuple[float, float, float], ...]:
     v = d.get("inertia")
     if isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) for x in v):
-        diag = _vector(d, "inertia", 3, 1e-8, 10.0, "kg m^2")
+        diag = vector(d, "inertia", 3, 1e-8, 10.0, "kg m^2")
         J = [[diag[0], 0.0, 0.0], [0.0, diag[1], 0.0], [0.0, 0.0, diag[2]]]
     elif isinstance(v, list) and len(v) == 3 and all(isinstance(r, list) and len(r) == 3 for r in v):
-        J = [list(_vector({"row": r}, "row", 3, -10.0, 10.0, "kg m^2", f"inertia[{i}].")) for i, r in enumerate(v)]
+        J = [list(vector({"row": r}, "row", 3, -10.0, 10.0, "kg m^2", f"inertia[{i}].")) for i, r in enumerate(v)]
         for i in range(3):
             for j in range(3):
                 if abs(J[i][j] - J[j][i]) > 1e-12 + 1e-6 * abs(J[i][j]):
@@ -200,12 +172,12 @@ def _rate_controller(d: object) -> RateControllerConfig:
     p = "rate_controller."
     return RateControllerConfig(
         kind=kind,
-        rate_hz=_number(d, "rate_hz", 50.0, 2000.0, "Hz", p),
-        kp=_vector(d, "kp", 3, 0.0, 1e4, "", p),
-        ki=_vector(d, "ki", 3, 0.0, 1e4, "", p),
-        kd=_vector(d, "kd", 3, 0.0, 1e3, "", p),
-        i_limit=_vector(d, "i_limit", 3, 0.0, 1e4, "", p),
-        output_limit=_number(d, "output_limit", 1e-3, 1e6, "", p),
+        rate_hz=number(d, "rate_hz", 50.0, 2000.0, "Hz", p),
+        kp=vector(d, "kp", 3, 0.0, 1e4, "", p),
+        ki=vector(d, "ki", 3, 0.0, 1e4, "", p),
+        kd=vector(d, "kd", 3, 0.0, 1e3, "", p),
+        i_limit=vector(d, "i_limit", 3, 0.0, 1e4, "", p),
+        output_limit=number(d, "output_limit", 1e-3, 1e6, "", p),
     )
 
 
@@ -233,16 +205,16 @@ def vehicle_from_dict(d: object) -> VehicleModel:
         raise InputError(f"rotor_directions: expected 4 values each -1 or 1, got {dirs!r}")
     if sum(dirs) != 0:
         raise InputError("rotor_directions: two rotors must spin each way")
-    k_f = _number(d, "k_f", 1e-12, 1e-2, "N/(rad/s)^2")
-    max_speed = _number(d, "max_rotor_speed", 10.0, 1e5, "rad/s")
+    k_f = number(d, "k_f", 1e-12, 1e-2, "N/(rad/s)^2")
+    max_speed = number(d, "max_rotor_speed", 10.0, 1e5, "rad/s")
     tau_down = d.get("motor_time_constant_down")
     battery = d.get("battery")
     if not isinstance(battery, dict):
         raise InputError("battery: expected a mapping with nominal_voltage and voltage_range")
-    vrange = _vector(battery, "voltage_range", 2, 0.5, 60.0, "V", "battery.")
+    vrange = vector(battery, "voltage_range", 2, 0.5, 60.0, "V", "battery.")
     if vrange[0] >= vrange[1]:
         raise InputError("battery.voltage_range: the minimum must be below the maximum")
-    nominal = _number(battery, "nominal_voltage", vrange[0], vrange[1], "V", "battery.")
+    nominal = number(battery, "nominal_voltage", vrange[0], vrange[1], "V", "battery.")
     effects = d.get("effects") or {}
     if not isinstance(effects, dict) or not all(isinstance(v, dict) for v in effects.values()):
         raise InputError("effects: expected a mapping of effect name -> parameter mapping")
@@ -252,18 +224,18 @@ def vehicle_from_dict(d: object) -> VehicleModel:
     model = VehicleModel(
         name=name,
         description=str(d.get("description", "")),
-        mass=_number(d, "mass", 1e-3, 100.0, "kg"),
+        mass=number(d, "mass", 1e-3, 100.0, "kg"),
         inertia=_inertia(d),
-        arm_length=_number(d, "arm_length", 1e-3, 5.0, "m"),
-        rotor_angles_deg=_vector(d, "rotor_angles_deg", 4, -360.0, 360.0, "deg"),
+        arm_length=number(d, "arm_length", 1e-3, 5.0, "m"),
+        rotor_angles_deg=vector(d, "rotor_angles_deg", 4, -360.0, 360.0, "deg"),
         rotor_directions=tuple(int(x) for x in dirs),
         k_f=k_f,
-        k_m=_number(d, "k_m", 0.0, 1e-3, "N m/(rad/s)^2"),
+        k_m=number(d, "k_m", 0.0, 1e-3, "N m/(rad/s)^2"),
         max_rotor_speed=max_speed,
-        motor_time_constant=_number(d, "motor_time_constant", 1e-4, 2.0, "s"),
+        motor_time_constant=number(d, "motor_time_constant", 1e-4, 2.0, "s"),
         motor_time_constant_down=None
         if tau_down is None
-        else _number(d, "motor_time_constant_down", 1e-4, 2.0, "s"),
+        else number(d, "motor_time_constant_down", 1e-4, 2.0, "s"),
         thrust_map=ThrustMap.from_dict(d.get("thrust_map"), simpleflight_full_thrust=k_f * max_speed**2),
         battery_nominal=nominal,
         battery_range=vrange,
