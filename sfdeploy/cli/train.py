@@ -28,15 +28,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set num_envs=4096 --set ppo.lr=3e-4 --set dr.k_f=[0.7,1.3]")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    p.add_argument("--nproc", type=int, default=1, metavar="N",
+                   help="data-parallel ranks on this machine (torchrun; num_envs is split between them; "
+                        "gloo on CPU, one GPU per rank with --device cuda)")
     p.add_argument("--resume", action="store_true", help="continue the run in --output from its checkpoint")
     p.add_argument("--seed", type=int, default=None, help="seed (overrides the config's)")
     p.add_argument("--json", action="store_true", help="print the final results as JSON")
     p.set_defaults(func=run)
 
 
-def command_line(args: argparse.Namespace) -> str:
-    """This command as it reproduces the run (a resumed run's history is kept by the trainer)."""
-    parts = ["sfdeploy", "train", "--vehicle", display(resolve(args.vehicle)), "-o", args.output]
+def command_line(args: argparse.Namespace, nproc: int = 1) -> str:
+    """This command as it reproduces the run on ``nproc`` ranks (a resumed run's history is kept by the trainer)."""
+    parts = ["sfdeploy", "train", *train_arguments(args, display(resolve(args.vehicle)))]
+    if nproc > 1:
+        parts += ["--nproc", str(nproc)]
+    return shlex.join(parts)
+
+
+def train_arguments(args: argparse.Namespace, vehicle: str) -> list[str]:
+    """The arguments of this command but ``--nproc`` (what each rank is started with), the vehicle as ``vehicle``."""
+    parts = ["--vehicle", vehicle, "-o", args.output]
     if args.resume:
         parts.append("--resume")
     if args.config:
@@ -47,15 +58,16 @@ def command_line(args: argparse.Namespace) -> str:
         parts += ["--seed", str(args.seed)]
     if args.device != "cpu":
         parts += ["--device", args.device]
-    return shlex.join(parts)
+    return parts
 
 
 def run(args: argparse.Namespace) -> int:
     from ..evaluate import BENCHMARK
     from ..policy.export import CKPT_NAME
+    from ..train import distributed
     from ..train.config import TrainConfig, load_config, set_value
     from ..train.report import CURVE_NAME, config_differences, plot_training_curve, write_readme
-    from ..train.runner import Trainer, saved_config
+    from ..train.runner import Trainer, rank_config, saved_config
 
     device = check_device(args.device)
     vehicle = vehicle_from_args(args.vehicle)
@@ -73,8 +85,13 @@ def run(args: argparse.Namespace) -> int:
         cfg = load_config(args.config, args.set)
     if args.seed is not None:
         cfg.seed = args.seed
-    command = command_line(args)
-    trainer = Trainer(vehicle, cfg, out, device=device, command=command)
+    if args.nproc != 1 and not distributed.under_launcher():
+        rank_config(cfg, distributed.Ranks(world_size=args.nproc))  # the split is checked before any rank starts
+        worker_args = train_arguments(args, args.vehicle) + (["--json"] if args.json else [])
+        return distributed.launch(args.nproc, worker_args)
+    ranks = distributed.start(device)
+    trainer = Trainer(vehicle, cfg, out, device=ranks.device, command=command_line(args, ranks.world_size),
+                      ranks=ranks)
     if args.resume:
         trainer.resume()
 
@@ -82,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
     log_lines = not console.is_terminal
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                TimeElapsedColumn())
-    with Progress(*columns, console=console, disable=args.json or log_lines) as progress:
+    quiet = args.json or not ranks.main  # one rank reports
+    with Progress(*columns, console=console, disable=quiet or log_lines) as progress:
         task = progress.add_task("train", total=cfg.total_frames, completed=trainer.state.frames, info="")
 
         def show(row: dict) -> None:
@@ -91,10 +109,13 @@ def run(args: argparse.Namespace) -> int:
                     f"reward {row['mean_reward']:.2f}  ep len {row['episode_length']:.0f}  "
                     f"err {row['tracking_error']:.3f} m" + ("" if math.isnan(med) else f"  fig8 MED {med:.3f} m"))
             progress.update(task, completed=row["frames"], info=info)
-            if log_lines and not args.json:
+            if log_lines and not quiet:
                 console.print(f"[{time.perf_counter() - start:7.0f} s] {info}", soft_wrap=True)
 
         state = trainer.train(on_iteration=show)
+    distributed.stop(ranks)
+    if not ranks.main:
+        return 0
 
     results = None
     if cfg.final_eval:

@@ -18,6 +18,7 @@ from torch import nn
 
 from ..policy import Actor, Critic
 from .config import PPOConfig
+from .distributed import Ranks
 
 LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
 LR_RANGE = (1e-5, 1e-2)  # bounds of the adaptive learning rate
@@ -40,10 +41,12 @@ class ValueNorm(nn.Module):
         return mean, var
 
     @torch.no_grad()
-    def update(self, x: torch.Tensor) -> None:
+    def update(self, x: torch.Tensor, ranks: Ranks = Ranks()) -> None:
+        """One EMA step with the mean and mean square of ``x`` over every rank."""
         b = self.beta
-        self.running_mean.mul_(b).add_(x.mean() * (1 - b))
-        self.running_mean_sq.mul_(b).add_(x.square().mean() * (1 - b))
+        mean, mean_sq = ranks.moments(x)
+        self.running_mean.mul_(b).add_(mean * (1 - b))
+        self.running_mean_sq.mul_(b).add_(mean_sq * (1 - b))
         self.debiasing_term.mul_(b).add_(1 - b)
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
@@ -58,6 +61,19 @@ class ValueNorm(nn.Module):
 def gaussian_log_prob(u: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
     """Sum over the last axis of log N(u; mean, exp(log_std)^2)."""
     return (-0.5 * ((u - mean) * torch.exp(-log_std)).square() - log_std - LOG_SQRT_2PI).sum(-1)
+
+
+class GaussianHead(nn.Module):
+    """The actor as the policy's Gaussian: obs -> (pre-tanh mean, log std), so that one forward call (the one
+    DistributedDataParallel wraps) produces every output the PPO loss differentiates."""
+
+    def __init__(self, actor: Actor):
+        super().__init__()
+        self.actor = actor
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean = self.actor.pre_tanh_mean(obs)
+        return mean, self.actor.log_std.expand_as(mean)
 
 
 @dataclass
@@ -91,10 +107,16 @@ def gae(reward: torch.Tensor, value: torch.Tensor, next_value: torch.Tensor, don
 
 
 class PPO:
-    """The learner: sampling actions, value estimates, and the update of actor and critic."""
+    """The learner: sampling actions, value estimates, and the update of actor and critic.
 
-    def __init__(self, actor: Actor, critic: Critic, cfg: PPOConfig, generator: torch.Generator):
-        self.actor, self.critic, self.cfg = actor, critic, cfg
+    With several ``ranks`` (:mod:`.distributed`) each holds its own rollout; gradients, return and
+    advantage statistics, the KL of the adaptive schedule and the reported statistics are over all."""
+
+    def __init__(self, actor: Actor, critic: Critic, cfg: PPOConfig, generator: torch.Generator,
+                 ranks: Ranks = Ranks()):
+        self.actor, self.critic, self.cfg, self.ranks = actor, critic, cfg, ranks
+        self.policy_head = ranks.wrap(GaussianHead(actor))
+        self.value_head = ranks.wrap(critic)
         self.value_norm = ValueNorm(cfg.value_norm_beta).to(next(critic.parameters()).device)
         self.opt_actor = torch.optim.Adam(actor.parameters(), lr=cfg.lr, fused=True)
         self.opt_critic = torch.optim.Adam(critic.parameters(), lr=cfg.lr, fused=True)
@@ -128,9 +150,9 @@ class PPO:
         next_value = self.value_norm.denormalize(self.values(batch.next_critic_obs))
         adv = gae(batch.reward, value, next_value, batch.done, cfg.gamma, cfg.gae_lambda)
         ret = adv + value
-        self.value_norm.update(ret)
+        self.value_norm.update(ret, self.ranks)
         ret_norm = self.value_norm.normalize(ret)
-        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        adv = self.ranks.standardise(adv)
 
         N = adv.numel()
         flat = lambda x: x.reshape(N, *x.shape[2:])  # noqa: E731
@@ -145,8 +167,7 @@ class PPO:
             perm = torch.randperm(N, generator=self.generator, device=adv.device)
             for k in range(cfg.minibatches):
                 idx = perm[k * mb:(k + 1) * mb]
-                mean = self.actor.pre_tanh_mean(obs[idx])
-                log_std = self.actor.log_std.expand_as(mean)
+                mean, log_std = self.policy_head(obs[idx])
                 logp = gaussian_log_prob(u[idx], mean, log_std)
                 log_ratio = logp - logp_old[idx]
                 ratio = torch.exp(log_ratio)
@@ -155,7 +176,7 @@ class PPO:
                 entropy = (log_std + 0.5 + LOG_SQRT_2PI).sum(-1).mean()  # Gaussian entropy (before tanh)
                 actor_loss = policy_loss - cfg.entropy_coef * entropy
 
-                v = self.critic(cobs[idx]).squeeze(-1)
+                v = self.value_head(cobs[idx]).squeeze(-1)
                 v_clipped = v_old_norm[idx] + (v - v_old_norm[idx]).clamp(-cfg.clip, cfg.clip)
                 value_loss = torch.max(huber(v, ret_norm[idx]), huber(v_clipped, ret_norm[idx])).mean()
 
@@ -169,7 +190,7 @@ class PPO:
                 self.opt_critic.step()
 
                 with torch.no_grad():
-                    kl = float(((ratio - 1) - log_ratio).mean())
+                    kl = float(self.ranks.mean(((ratio - 1) - log_ratio).mean()))
                     stats["policy_loss"] += float(policy_loss)
                     stats["value_loss"] += float(value_loss)
                     stats["approx_kl"] += kl
@@ -179,10 +200,13 @@ class PPO:
                 n_updates += 1
                 if cfg.lr_schedule == "adaptive":
                     self.adapt_lr(kl)
-        out = {k: v / n_updates for k, v in stats.items()}
+        names = list(stats)
+        means = self.ranks.mean(torch.tensor([stats[k] / n_updates for k in names], dtype=torch.float64,
+                                             device=adv.device))
+        out = dict(zip(names, means.tolist()))
         out["lr"] = self.lr
         out["action_std"] = float(self.actor.log_std.detach().exp().mean())
-        out["value_mean"] = float(value.mean())
+        out["value_mean"] = float(self.ranks.mean(value.mean()))
         return out
 
     def adapt_lr(self, kl: float) -> None:

@@ -5,12 +5,15 @@ Output directory (a policy bundle, flyable with ``sfdeploy fly --policy DIR``):
 the optimiser, value normaliser, RNG states, iteration, frames, wall time and
 config; all plain tensors/values, loadable with weights_only=True),
 ``env_state.pt`` (the environments mid-episode, so ``resume`` continues exactly),
-``metrics.csv`` (one row per iteration) and ``training_curve.png``.
+``metrics.csv`` (one row per iteration) and ``training_curve.png``. A run of several ranks
+(:mod:`.distributed`) writes these from rank 0, and ``env_state.rankR.pt`` from each other rank.
 """
 
 from __future__ import annotations
 
+import copy
 import csv
+import dataclasses
 import datetime
 import math
 import time
@@ -28,11 +31,13 @@ from ..policy.export import CKPT_NAME, LoadedPolicy
 from ..policy.safe_load import safe_torch_load
 from ..vehicle import VehicleModel
 from .config import TrainConfig, config_from_dict
+from .distributed import Ranks, rank_seed
 from .env import TrainEnv
 from .ppo import PPO, Batch
 
 ENV_STATE_NAME = "env_state.pt"
 METRICS_NAME = "metrics.csv"
+RANK_SPREAD_TOLERANCE = 1e-5  # largest parameter difference between ranks at a checkpoint
 FIG8_CASE = BENCHMARK[1]  # figure-eight normal, the acceptance case
 METRIC_FIELDS = ("iteration", "frames", "wall_time_s", "fps", "rollout_s", "update_s", "mean_reward",
                  "episode_length", "episode_return", "tracking_error", "done_frac", "policy_loss", "value_loss",
@@ -50,11 +55,14 @@ class TrainState:
 
 
 class Trainer:
-    """PPO on :class:`TrainEnv` for one vehicle; writes a policy bundle into ``out_dir``."""
+    """PPO on :class:`TrainEnv` for one vehicle; writes a policy bundle into ``out_dir``.
+
+    ``ranks``: this process's place in a data-parallel run (:mod:`.distributed`); it simulates
+    ``cfg.num_envs / ranks.world_size`` environments seeded :func:`~.distributed.rank_seed`."""
 
     def __init__(self, vehicle: VehicleModel, cfg: TrainConfig, out_dir: str | Path, *, device: str = "cpu",
-                 name: str | None = None, command: str = "", compile_sim: bool = False):
-        self.vehicle, self.cfg, self.out = vehicle, cfg, Path(out_dir)
+                 name: str | None = None, command: str = "", compile_sim: bool = False, ranks: Ranks = Ranks()):
+        self.vehicle, self.cfg, self.out, self.ranks = vehicle, cfg, Path(out_dir), ranks
         self.device = torch.device(device)
         self.name = name or self.out.name
         self.command = command
@@ -63,13 +71,13 @@ class Trainer:
         if cfg.deterministic:
             torch.use_deterministic_algorithms(True)
         torch.manual_seed(cfg.seed)
-        self.env = TrainEnv(vehicle, cfg, self.device, compile_sim=compile_sim)
+        self.env = TrainEnv(vehicle, rank_config(cfg, ranks), self.device, compile_sim=compile_sim)
         self.actor = Actor(self.env.actor_obs_dim, tuple(cfg.actor_hidden), 4).to(self.device)
         with torch.no_grad():
             self.actor.log_std.fill_(cfg.ppo.init_log_std)
         self.critic = Critic(self.env.critic_obs_dim, tuple(cfg.critic_hidden)).to(self.device)
-        gen = torch.Generator(device=self.device).manual_seed(cfg.seed + 1)
-        self.ppo = PPO(self.actor, self.critic, cfg.ppo, gen)
+        gen = torch.Generator(device=self.device).manual_seed(rank_seed(cfg.seed, ranks.rank) + 1)
+        self.ppo = PPO(self.actor, self.critic, cfg.ppo, gen, ranks)
         self.state = TrainState()
 
     # -- metadata and checkpoints --------------------------------------------
@@ -83,17 +91,26 @@ class Trainer:
                         "date": datetime.date.today().isoformat(), "config": self.cfg.to_dict()})
 
     def save(self) -> None:
-        """Write the bundle (with the learner's state in checkpoint.pt), the env state and the metrics."""
+        """Write the bundle (with the learner's state in checkpoint.pt), the env state and the metrics
+        (rank 0), and this rank's env state; every rank first checks that the ranks hold the same networks."""
         s = self.state
-        extra = {"iteration": s.iteration, "frames": s.frames, "wall_time": s.wall_time,
-                 "config": self.cfg.to_dict(), "ppo": self.ppo.state_dict(), "torch_rng": torch.get_rng_state()}
-        export_bundle(self.out, self.metadata(), self.actor, self.critic, extra=extra)
-        self.actor.to(self.device)  # export moves the actor to CPU for scripting
-        torch.save(self.env.state_dict(), self.out / ENV_STATE_NAME)
-        self.write_metrics()
+        spread = max(self.ranks.spread(self.actor), self.ranks.spread(self.critic))
+        if not spread <= RANK_SPREAD_TOLERANCE:
+            raise RuntimeError(f"training ranks diverged: parameters differ by {spread:.3g} at iteration {s.iteration}")
+        self.out.mkdir(parents=True, exist_ok=True)
+        if self.ranks.main:
+            extra = {"iteration": s.iteration, "frames": s.frames, "wall_time": s.wall_time,
+                     "config": self.cfg.to_dict(), "ppo": self.ppo.state_dict(), "torch_rng": torch.get_rng_state()}
+            export_bundle(self.out, self.metadata(), copy.deepcopy(self.actor), self.critic, extra=extra)
+            self.write_metrics()
+        env_state = self.env.state_dict()
+        if self.ranks.rank:  # rank 0's learner RNG is in the checkpoint
+            env_state["learner"] = {"generator": self.ppo.generator.get_state(), "torch_rng": torch.get_rng_state()}
+        torch.save(env_state, self.out / env_state_name(self.ranks.rank))
 
     def resume(self) -> None:
-        """Continue from ``out_dir/checkpoint.pt`` (and env_state.pt when present)."""
+        """Continue from ``out_dir/checkpoint.pt`` (and this rank's env state when present and of this rank's
+        number of environments; a run resumed on another number of ranks starts its episodes afresh)."""
         ckpt = self.out / CKPT_NAME
         data = safe_torch_load(ckpt)
         extra = data.get("extra") or {}
@@ -113,9 +130,13 @@ class Trainer:
         previous = (data.get("metadata") or {}).get("provenance", {}).get("command", "")
         self.command = "\n".join(c for c in (previous, self.command) if c)  # the run's commands, one a line
         torch.set_rng_state(extra["torch_rng"])
-        env_file = self.out / ENV_STATE_NAME
-        if env_file.is_file():
-            self.env.load_state_dict(safe_torch_load(env_file))
+        env_file = self.out / env_state_name(self.ranks.rank)
+        env_state = safe_torch_load(env_file) if env_file.is_file() else {}
+        if env_state and env_state["steps"].shape[0] == self.env.B:
+            self.env.load_state_dict(env_state)
+            if "learner" in env_state:
+                self.ppo.generator.set_state(env_state["learner"]["generator"])
+                torch.set_rng_state(env_state["learner"]["torch_rng"])
         self.state = TrainState(int(extra["iteration"]), int(extra["frames"]), float(extra["wall_time"]),
                                 read_metrics(self.out / METRICS_NAME, int(extra["iteration"])))
 
@@ -155,11 +176,14 @@ class Trainer:
             lengths.append(res.done_lengths)
             returns.append(res.done_returns)
             obs, cobs = env.observations()
-        lengths_t, returns_t = torch.cat(lengths), torch.cat(returns)
-        stats = {"mean_reward": float(env_reward.mean() / T), "tracking_error": float(err.mean() / T),
-                 "done_frac": float(buf_done.float().mean()),
-                 "episode_length": float(lengths_t.float().mean()) if len(lengths_t) else math.nan,
-                 "episode_return": float(returns_t.mean()) if len(returns_t) else math.nan}
+        lengths_t, returns_t = torch.cat(lengths).double(), torch.cat(returns).double()
+        means = self.ranks.mean(torch.stack((env_reward.mean() / T, err.mean() / T, buf_done.float().mean())))
+        episodes, length_sum, return_sum = self.ranks.sum(
+            torch.stack((torch.tensor(float(len(lengths_t)), dtype=torch.float64, device=self.device),
+                         lengths_t.sum(), returns_t.sum()))).tolist()
+        stats = {"mean_reward": float(means[0]), "tracking_error": float(means[1]), "done_frac": float(means[2]),
+                 "episode_length": length_sum / episodes if episodes else math.nan,
+                 "episode_return": return_sum / episodes if episodes else math.nan}
         return Batch(buf_obs, buf_cobs, buf_u, buf_logp, buf_r, buf_done, cobs), stats
 
     def iterate(self) -> dict:
@@ -177,7 +201,7 @@ class Trainer:
         s.wall_time += t2 - t0
         row.update({"iteration": s.iteration, "frames": s.frames, "rollout_s": t1 - t0, "update_s": t2 - t1,
                     "fps": cfg.frames_per_iteration / (t2 - t0), "fig8_normal_med": math.nan})
-        if cfg.eval_every and s.iteration % cfg.eval_every == 0:
+        if cfg.eval_every and s.iteration % cfg.eval_every == 0 and self.ranks.main:
             t3 = time.perf_counter()
             row["fig8_normal_med"] = self.evaluate((FIG8_CASE,))[0].summary.mean
             s.wall_time += time.perf_counter() - t3
@@ -187,8 +211,10 @@ class Trainer:
         return row
 
     def done(self) -> bool:
+        """Whether total_frames or the time limit is reached (rank 0's clock decides for every rank)."""
         cfg, s = self.cfg, self.state
-        return s.frames >= cfg.total_frames or (cfg.time_limit_minutes > 0 and s.wall_time >= 60 * cfg.time_limit_minutes)
+        return self.ranks.agree(s.frames >= cfg.total_frames or
+                                (cfg.time_limit_minutes > 0 and s.wall_time >= 60 * cfg.time_limit_minutes))
 
     def train(self, on_iteration: Callable[[dict], None] | None = None) -> TrainState:
         """Iterate until total_frames or the time limit; checkpoint every cfg.checkpoint_every iterations and at the end."""
@@ -214,6 +240,24 @@ class Trainer:
             return evaluate(self.controller(), self.vehicle, tuple(cases), device=str(self.device), progress=progress)
         finally:
             self.actor.train()
+
+
+def rank_config(cfg: TrainConfig, ranks: Ranks) -> TrainConfig:
+    """The environments of rank ``ranks.rank``: ``num_envs / world_size`` of them, seeded :func:`rank_seed`
+    (``cfg`` itself on one rank); InputError when the ranks cannot share ``num_envs`` and the minibatches evenly."""
+    if not ranks.distributed:
+        return cfg
+    n = cfg.num_envs // ranks.world_size
+    if n * ranks.world_size != cfg.num_envs or (n * cfg.rollout_steps) % cfg.ppo.minibatches:
+        raise InputError(f"config num_envs: {cfg.num_envs} environments do not split into {ranks.world_size} ranks "
+                         f"of whole minibatches (each rank's num_envs x rollout_steps must be a multiple of "
+                         f"ppo.minibatches = {cfg.ppo.minibatches})")
+    return dataclasses.replace(cfg, num_envs=n, seed=rank_seed(cfg.seed, ranks.rank))
+
+
+def env_state_name(rank: int) -> str:
+    """The file of rank ``rank``'s environment state in the output directory."""
+    return ENV_STATE_NAME if rank == 0 else f"env_state.rank{rank}.pt"
 
 
 def saved_config(checkpoint: Path) -> TrainConfig:
