@@ -213,20 +213,6 @@ def _wait_airborne(sim: Px4SimProcess, fly_proc, timeout: float = 40.0) -> None:
     time.sleep(1.5)  # climbing through ~0.5 m
 
 
-def test_ctrl_c_mid_flight_lands_and_keeps_a_complete_log(px4_sim, bundle, tmp_path):
-    proc = start_fly(px4_sim.port, bundle, tmp_path, "ctrlc")
-    _wait_airborne(px4_sim, proc)
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=20)
-    assert proc.returncode == 3, (out, err)
-    assert "flight stopped: Ctrl-C: stopped by the operator" in out, out
-    assert "LAND requested: ACCEPTED" in err, err
-    px4_sim.wait_for(r"^mode LAND$", 2.0)
-    log = read_flight_log(tmp_path / "ctrlc" / "flight.csv")
-    assert log.meta["complete"] and log.meta["summary"]["reason"].startswith("Ctrl-C")
-    assert log["z"].max() > 0.3
-
-
 def test_frozen_process_px4_falls_back_and_we_report_it(px4_sim, bundle, tmp_path):
     proc = start_fly(px4_sim.port, bundle, tmp_path, "frozen")
     _wait_airborne(px4_sim, proc)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from rich.table import Table
 
+from ..flight.interrupts import StopSignals
 from ..flight.safety import SafetyConfig
 from ..flight.session import FlyOptions, fly
 from ..links import open_link
@@ -90,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
                            "seed": args.seed}}
     status = _Status(enabled=link.realtime and not args.json)
     started = time.perf_counter()
-    summary = fly(link, controller, track, options, safety, meta, on_tick=status.tick)
+    with StopSignals() as stops:  # SIGTERM and SIGHUP stop the flight as Ctrl-C does
+        summary = fly(link, controller, track, options, safety, meta, on_tick=status.tick, stops=stops)
     wall = time.perf_counter() - started
     res, m = summary.result, summary.metrics
     speed = args.speed or {"figure8": "normal", "pentagram": "slow"}.get(args.traj, "-")
@@ -120,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
     if res.error is not None:
         print(f"error: {res.reason}", file=sys.stderr)
         return 1
+    if res.stop_signal is not None:
+        return 128 + res.stop_signal
     return 0 if res.completed else 3
 
 

@@ -2,13 +2,15 @@
 
 Every subcommand lives in its own module with ``register(subparsers)``; a
 user-facing error (:class:`~sfdeploy.errors.SfdeployError`) ends the command
-with ``error: <one line>`` on stderr and exit code 2.
+with ``error: <one line>`` on stderr and exit code 2; an interrupt (Ctrl-C, and during
+``fly`` SIGTERM and SIGHUP) with 128 + the signal number (130 for Ctrl-C).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
 from .. import __version__
@@ -38,9 +40,10 @@ def main(argv: list[str] | None = None) -> int:
     except SfdeployError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM / SIGHUP during `fly` (sfdeploy.flight.interrupts)
+        code = getattr(e, "exit_code", 130)
+        print(f"error: interrupted ({signal.Signals(code - 128).name})", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

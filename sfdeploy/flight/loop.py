@@ -4,13 +4,17 @@ Each period: read the newest state -> safety checks -> controller -> command
 check -> send -> log row. Real links are paced to the wall clock (absolute
 deadlines, so jitter does not accumulate); the in-process simulator runs as
 fast as it can. Whatever ends the flight (the plan finishing, a safety stop,
-Ctrl-C, a link error or any exception) the stop command goes out in that same
-period, the link is closed and the log is flushed.
+Ctrl-C, SIGTERM or SIGHUP, a link error or any exception) the stop command goes
+out in that same period, the link is closed and the log is flushed; everything
+the loop computes before its first period (the plan's references) is inside that
+guarantee too. A stop signal (:mod:`.interrupts`) is polled at the start of every
+period, and later signals cannot interrupt the stop or the completion of the log.
 """
 
 from __future__ import annotations
 
 import math
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -24,6 +28,7 @@ from ..links.base import Link, StateSample
 from ..logs.flight_log import FlightLogWriter
 from ..trajectories.plan import FlightPlan
 from ..types import CTBR
+from .interrupts import StopSignals, signal_name, stop_reason
 from .safety import SafetyMonitor
 
 
@@ -57,6 +62,7 @@ class FlightResult:
     log_path: str
     stats: LoopStats
     error: BaseException | None = None  # an unexpected exception, after the vehicle was stopped
+    stop_signal: int | None = None  # the signal (SIGINT, SIGTERM, SIGHUP) that ended the flight
 
 
 _ROW_VALUES = ("x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz",
@@ -75,24 +81,29 @@ def _row(t: float, sample: StateSample, ref: list[float], cmd: CTBR) -> dict[str
 
 def run_flight(link: Link, controller: Controller, plan: FlightPlan, writer: FlightLogWriter, monitor: SafetyMonitor,
                period: float = 0.01, on_tick: TickCallback | None = None,
-               connect: bool = True) -> FlightResult:
+               connect: bool = True, stops: StopSignals | None = None) -> FlightResult:
     """Fly ``plan`` with ``controller`` over ``link``, logging every period to ``writer``.
 
     ``on_tick(step, plan_time, link, stats)`` is called after each period (live status display).
+    ``stops``: the operator's stop signals, polled every period (see :mod:`.interrupts`).
     """
     stats = LoopStats()
     steps = 0
-    n_steps = int(math.ceil(plan.duration / period - 1e-9))
-    times = torch.arange(n_steps, dtype=torch.float64) * period  # plan time of each period, s
-    refs = plan.position(times.unsqueeze(0))[0].tolist()  # the reference of every period, for the log
-    reason, completed, error = "plan complete", False, None
+    reason, completed, error, stop_signal = "plan complete", False, None, None
     try:
+        n_steps = int(math.ceil(plan.duration / period - 1e-9))
+        times = torch.arange(n_steps, dtype=torch.float64) * period  # plan time of each period, s
+        refs = plan.position(times.unsqueeze(0))[0].tolist()  # the reference of every period, for the log
         controller.reset(1)  # before connecting: a policy's warm-up must not delay the first setpoints
         if connect:
             link.connect()
+        if stops is not None:
+            stops.hold()  # from here a signal is polled at the start of the next period
         t0 = time.perf_counter()
         last = None
         for k in range(n_steps):
+            if stops is not None:
+                stops.check()
             now = time.perf_counter()
             if last is not None:
                 stats.periods.append(now - last)
@@ -116,8 +127,9 @@ def run_flight(link: Link, controller: Controller, plan: FlightPlan, writer: Fli
                 else:
                     stats.deadline_misses += 1
         completed = True
-    except KeyboardInterrupt:
-        reason = "Ctrl-C: stopped by the operator"
+    except KeyboardInterrupt as e:  # Ctrl-C, or an OperatorStop for SIGINT, SIGTERM or SIGHUP
+        stop_signal = getattr(e, "signum", signal.SIGINT)
+        reason = stop_reason(stop_signal)
     except SafetyStop as e:
         reason = f"safety stop: {e}"
     except LinkError as e:
@@ -126,10 +138,16 @@ def run_flight(link: Link, controller: Controller, plan: FlightPlan, writer: Fli
         reason = f"exception: {type(e).__name__}: {e}"
         error = e
     finally:
+        if stops is not None:
+            stops.hold()
+        stop_at = time.monotonic()
         try:
             link.stop_motors()
         finally:
             link.close()
             summary = {"completed": completed, "reason": reason, "steps": steps, **stats.summary()}
+            if stops is not None and stops.received:
+                summary["signals"] = [signal_name(s) for s, _ in stops.received]
+                summary["stop_after_signal_s"] = max(0.0, stop_at - stops.first_at)
             writer.close(summary)
-    return FlightResult(completed, reason, steps, str(writer.path), stats, error)
+    return FlightResult(completed, reason, steps, str(writer.path), stats, error, stop_signal)

@@ -10,17 +10,20 @@ SimpleFlight evaluation. The MED is scored on the tracking phase after
 from __future__ import annotations
 
 import datetime
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from .. import __version__
 from ..control.base import Controller
+from ..errors import InputError
 from ..links.base import Link
 from ..logs.flight_log import FlightLogWriter, read_flight_log
 from ..metrics import TrialMetrics, trial_metrics
 from ..plots import plot_path
 from ..trajectories import FlightPlan, Trajectory
+from .interrupts import StopSignals
 from .loop import FlightResult, TickCallback, run_flight
 from .safety import SafetyConfig, SafetyMonitor
 
@@ -48,11 +51,20 @@ class FlySummary:
 
 
 def fly(link: Link, controller: Controller, track: Trajectory, options: FlyOptions, safety: SafetyConfig,
-        meta: dict, on_tick: TickCallback | None = None, on_connected: Callable[[Link], None] | None = None
-        ) -> FlySummary:
-    """Connect, fly the plan around ``track``, and score and plot the log."""
-    link.connect()
+        meta: dict, on_tick: TickCallback | None = None, on_connected: Callable[[Link], None] | None = None,
+        stops: StopSignals | None = None) -> FlySummary:
+    """Check, connect, fly the plan around ``track``, and score and plot the log.
+
+    Everything that can be checked is checked before the link connects (a connected PX4 is armed); from
+    the connection on, every step is inside the stop guarantee: a failure or a stop signal (``stops``,
+    see :mod:`.interrupts`) stops the vehicle through the link's stop command before it propagates.
+    """
+    period = controller.control_period
+    if not (isinstance(period, (int, float)) and math.isfinite(period) and period > 0):
+        raise InputError(f"controller {controller.name}: control period {period!r} s is not a positive number")
+    monitor = SafetyMonitor(safety, period)
     try:
+        link.connect()  # (a link that fails to connect stops and closes itself; stopping again is harmless)
         if on_connected is not None:
             on_connected(link)
         first = link.read_state()
@@ -72,12 +84,16 @@ def fly(link: Link, controller: Controller, track: Trajectory, options: FlyOptio
             "phases": [{"name": p.name, "start": p.start, "end": p.end} for p in plan.phases if p.end > p.start],
             "track_window": [t0, t1], "lap_time": track.lap_time,
         })
+        if stops is not None:
+            stops.hold()  # from here the loop polls the stop signals
     except BaseException:
+        if stops is not None:
+            stops.hold()
         link.stop_motors()
         link.close()
         raise
-    result = run_flight(link, controller, plan, writer, SafetyMonitor(safety, controller.control_period),
-                        period=controller.control_period, on_tick=on_tick, connect=False)
+    result = run_flight(link, controller, plan, writer, monitor, period=period, on_tick=on_tick, connect=False,
+                        stops=stops)
     if result.steps == 0:  # stopped before the first row: nothing to score, the reason says why
         return FlySummary(result, None, log_path, None, plan)
     metrics, png = score_and_plot(log_path, plan, options, title=f"{track.name}: {controller.name}")
