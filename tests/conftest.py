@@ -33,3 +33,11 @@ def simpleflight_checkpoint() -> Path:
 def reference_dir() -> Path:
     """../shared/reference, or the copy shipped in tests/data/reference."""
     return REFERENCE_DIR
+
+
+@pytest.fixture(scope="session")
+def air_bundle(tmp_path_factory) -> Path:
+    """The released policy exported for the PX4 Air (tests/px4_helpers.export_air_bundle), once per session."""
+    from px4_helpers import export_air_bundle
+
+    return export_air_bundle(tmp_path_factory.mktemp("px4") / "air_bundle")

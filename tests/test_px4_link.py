@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import pytest
 import torch
-from px4_helpers import AIR, Px4SimProcess, export_air_bundle, free_udp_port, start_fly
+from px4_helpers import AIR, Px4SimProcess, free_udp_port, start_fly
 
 from sfdeploy.control import PolicyController
 from sfdeploy.errors import InputError, LinkError
@@ -170,11 +170,6 @@ def px4_sim():
     sim.stop()
 
 
-@pytest.fixture(scope="module")
-def bundle(tmp_path_factory):
-    return export_air_bundle(tmp_path_factory.mktemp("px4") / "air_bundle")
-
-
 class _FailsAfterTakeoff:
     """The policy until the vehicle is 0.5 m up, then a bug."""
 
@@ -190,10 +185,10 @@ class _FailsAfterTakeoff:
         return self.inner.act(state, traj, t)
 
 
-def test_exception_mid_flight_lands_and_keeps_a_complete_log(px4_sim, air, bundle, tmp_path):
+def test_exception_mid_flight_lands_and_keeps_a_complete_log(px4_sim, air, air_bundle, tmp_path):
     link = Px4Link(f"udpin:127.0.0.1:{px4_sim.port}", air)
     # a generous stale-state limit: this test is about the exception path on a busy 2-core machine
-    s = fly(link, _FailsAfterTakeoff(bundle), make_trajectory("figure8", "normal", laps=1),
+    s = fly(link, _FailsAfterTakeoff(air_bundle), make_trajectory("figure8", "normal", laps=1),
             FlyOptions(out_dir=tmp_path, name="bug", plot=False), SafetyConfig(stale_periods=25), {})
     assert not s.result.completed and "ZeroDivisionError" in s.result.reason
     assert link.stop_report == ["LAND requested: ACCEPTED"]
@@ -213,8 +208,8 @@ def _wait_airborne(sim: Px4SimProcess, fly_proc, timeout: float = 40.0) -> None:
     time.sleep(1.5)  # climbing through ~0.5 m
 
 
-def test_frozen_process_px4_falls_back_and_we_report_it(px4_sim, bundle, tmp_path):
-    proc = start_fly(px4_sim.port, bundle, tmp_path, "frozen")
+def test_frozen_process_px4_falls_back_and_we_report_it(px4_sim, air_bundle, tmp_path):
+    proc = start_fly(px4_sim.port, air_bundle, tmp_path, "frozen")
     _wait_airborne(px4_sim, proc)
     proc.send_signal(signal.SIGSTOP)
     frozen_at = time.monotonic()
@@ -234,18 +229,18 @@ def test_frozen_process_px4_falls_back_and_we_report_it(px4_sim, bundle, tmp_pat
     px4_sim.wait_for("^Disarmed by auto disarm on land", 15.0)  # PX4 landed it and disarmed
 
 
-def test_figure8_lap_through_px4_sim_beside_the_in_process_link(px4_sim, air, bundle, tmp_path):
+def test_figure8_lap_through_px4_sim_beside_the_in_process_link(px4_sim, air, air_bundle, tmp_path):
     """The whole path (take-off, a lap, landing) against px4-sim, and the same policy through the in-process link.
 
     The flight runs in this process (the CLI path is flown by the fault tests); the stale-state limit is 10
     periods so that a busy 2-core machine (the simulated PX4 falling behind real time) does not stop it.
     """
     link = Px4Link(f"udpin:127.0.0.1:{px4_sim.port}", air)
-    s = fly(link, PolicyController(load_policy(bundle)), make_trajectory("figure8", "normal", laps=1),
+    s = fly(link, PolicyController(load_policy(air_bundle)), make_trajectory("figure8", "normal", laps=1),
             FlyOptions(out_dir=tmp_path, name="px4", plot=False), SafetyConfig(stale_periods=10), {})
     assert s.result.completed, s.result.reason
     assert not s.metrics.failed and s.result.stats.summary()["period_p50_ms"] == pytest.approx(10.0, abs=1.0)
-    sim = json.loads(_run_cli(["fly", "--policy", str(bundle), "--traj", "figure8", "--laps", "1",
+    sim = json.loads(_run_cli(["fly", "--policy", str(air_bundle), "--traj", "figure8", "--laps", "1",
                                "--no-plot", "-o", str(tmp_path), "--name", "sim", "--json"]))
     assert sim["completed"] and sim["med_m"] < 0.08
     # through PX4 (MAVLink, real time, PX4's rate controller) close to the in-process flight

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from px4_helpers import AIR, Px4SimProcess, export_air_bundle, free_udp_port, sfdeploy_cmd, start_fly
+from px4_helpers import AIR, Px4SimProcess, free_udp_port, sfdeploy_cmd, start_fly
 from radio_helpers import PeerProcess
 
 from sfdeploy.errors import InputError
@@ -112,11 +112,6 @@ def px4_sim():
     sim.stop()
 
 
-@pytest.fixture(scope="module")
-def bundle(tmp_path_factory):
-    return export_air_bundle(tmp_path_factory.mktemp("px4") / "air_bundle")
-
-
 def _wait_event(sim: Px4SimProcess, pattern: str, since: int, timeout: float) -> int:
     """Index of the first px4-sim event from ``since`` on matching ``pattern``."""
     deadline = time.monotonic() + timeout
@@ -130,10 +125,10 @@ def _wait_event(sim: Px4SimProcess, pattern: str, since: int, timeout: float) ->
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_px4_signal_mid_flight_lands_and_completes_the_log(case, px4_sim, bundle, tmp_path):
+def test_px4_signal_mid_flight_lands_and_completes_the_log(case, px4_sim, air_bundle, tmp_path):
     signums = CASES[case]
     start = len(px4_sim.events)
-    fly = start_fly(px4_sim.port, bundle, tmp_path, "sig")
+    fly = start_fly(px4_sim.port, air_bundle, tmp_path, "sig")
     try:
         took_off = _wait_event(px4_sim, "^Takeoff detected", start, 60)
     except AssertionError:
