@@ -142,6 +142,16 @@ def euler_from_quat(q: torch.Tensor) -> torch.Tensor:
     return torch.stack((roll, pitch, yaw), dim=-1)
 
 
+def euler_from_quat_floats(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """:func:`euler_from_quat` for one quaternion given as floats (w, x, y, z): (roll, pitch, yaw) rad.
+
+    For per-tick firmware code (the simulated peers' controllers), where a tensor op per call costs too much."""
+    w, x, y, z = q
+    return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+            math.asin(min(max(2 * (w * y - z * x), -1.0), 1.0)),
+            math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
 def tilt_angle(q: torch.Tensor) -> torch.Tensor:
     """Angle in rad between the body z axis and world up."""
     w, x, y, _ = q.unbind(-1)

@@ -1,0 +1,192 @@
+"""The firmware's high-level commander (``crtp_commander_high_level.c``) on top of :mod:`.planner`.
+
+Commands (take-off, land, go_to, stop, define/start trajectory) plan on the planner from
+the last known setpoint (position m, velocity m/s world; yaw rad), which is the state
+estimate while the planner is idle. :meth:`HighLevelCommander.setpoint` is
+called at 100 Hz (RATE_HL_COMMANDER) and returns what the commander should fly: the
+planner's point as an absolute position + yaw setpoint while flying or landing, the null
+setpoint (motors off) while idle. Trajectories are read from
+the 4096-byte trajectory memory (cflib ``upload_trajectory`` writes it through the memory
+subsystem) as poly4d pieces. Commands return the firmware's result code (0 ok, 1 refused
+by the planner, EBUSY while the supervisor blocks, ENOEXEC for a bad trajectory) and say
+why on ``console``. Not modelled (said on the console when asked for): compressed
+trajectories, linear go_to, spiral, relative yaw of a trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+
+from .firmware_setpoint import Mode, Setpoint, null_setpoint
+from .planner import PIECE_BYTES, Piece, Planner, PlanState, TrajEval, Trajectory, ZERO3
+
+Vec3 = tuple[float, float, float]
+TRAJECTORY_MEMORY_SIZE = 4096
+NUM_TRAJECTORY_DEFINITIONS = 10
+TRAJECTORY_LOCATION_MEM = 1
+TRAJECTORY_TYPE_POLY4D, TRAJECTORY_TYPE_POLY4D_COMPRESSED = 0, 1
+EBUSY, ENOEXEC = 16, 8
+
+
+class HighLevelCommander:
+    """One vehicle's high-level commander; ``clock()`` in s, ``console(text)`` prints a firmware console line."""
+
+    def __init__(self, clock: Callable[[], float], console: Callable[[str], None]):
+        self._clock = clock
+        self._console = console
+        self._lock = threading.Lock()
+        self.planner = Planner()
+        self.memory = bytearray(TRAJECTORY_MEMORY_SIZE)
+        self._definitions: dict[int, tuple[int, int, int, int]] = {}  # id -> (location, type, offset, n_pieces)
+        self.group_mask = 0
+        self.blocked = False  # the supervisor does not allow the motors to run
+        self._pos: Vec3 = ZERO3
+        self._vel: Vec3 = ZERO3
+        self._yaw = 0.0
+
+    # -- what the commander asks ------------------------------------------------
+    def tell_state(self, p: Vec3, v: Vec3, yaw: float) -> None:
+        """Start the next plan from this state (commanderRelaxPriority)."""
+        with self._lock:
+            self._pos, self._vel, self._yaw = p, v, yaw
+
+    def is_idle(self) -> bool:
+        return self.planner.state == PlanState.IDLE
+
+    def stop(self) -> None:
+        with self._lock:
+            self.planner.stop()
+
+    def setpoint(self, p: Vec3, v: Vec3, yaw: float) -> Setpoint:
+        """The setpoint now for the vehicle state (p m, v m/s, yaw rad)."""
+        with self._lock:
+            ev = self.planner.current_goal(self._clock())
+            if self.planner.state == PlanState.IDLE:
+                self._pos, self._vel, self._yaw = p, v, yaw
+                return null_setpoint()
+            self._pos, self._vel, self._yaw = ev.pos, ev.vel, ev.yaw
+        return Setpoint(mode_x=Mode.ABS, mode_y=Mode.ABS, mode_z=Mode.ABS, mode_yaw=Mode.ABS, position=ev.pos,
+                        velocity=ev.vel, acceleration=ev.acc, attitude=(0.0, 0.0, ev.yaw),
+                        attitude_rate=(0.0, 0.0, ev.yaw_rate), source="high-level commander")
+
+    # -- commands ---------------------------------------------------------------
+    def _in_group(self, group: int) -> bool:
+        return group == 0 or (group & self.group_mask) != 0
+
+    def _refused_if_blocked(self, what: str) -> bool:
+        if self.blocked:
+            self._console(f"HL: {what} refused: the supervisor does not allow flight (emergency stop); reboot")
+        return self.blocked
+
+    def takeoff(self, group: int, height: float, yaw: float, use_current_yaw: bool, duration: float) -> int:
+        """Vertical take-off to ``height`` m (absolute) in ``duration`` s, to ``yaw`` rad (or the current yaw)."""
+        return self._vertical("takeoff", group, height, yaw, use_current_yaw, duration)
+
+    def land(self, group: int, height: float, yaw: float, use_current_yaw: bool, duration: float) -> int:
+        """Vertical descent to ``height`` m (absolute) in ``duration`` s, then motors off."""
+        return self._vertical("land", group, height, yaw, use_current_yaw, duration)
+
+    def _vertical(self, what: str, group: int, height: float, yaw: float, use_current_yaw: bool,
+                  duration: float) -> int:
+        if self._refused_if_blocked(what):
+            return EBUSY
+        if not self._in_group(group):
+            return 0
+        plan = self.planner.takeoff if what == "takeoff" else self.planner.land
+        with self._lock:
+            ok = plan(self._pos, self._yaw, height, self._yaw if use_current_yaw else yaw, duration, self._clock())
+        if not ok:
+            self._console(f"HL: {what} refused: the planner is {self.planner.state.value}"
+                          + (", not idle" if what == "takeoff" else ""))
+        return 0 if ok else 1
+
+    def takeoff_with_velocity(self, group: int, height: float, relative: bool, yaw: float, use_current_yaw: bool,
+                              velocity: float, default_velocity: float) -> int:
+        """Take-off at ``velocity`` m/s (``default_velocity`` if not positive) to ``height`` m (above the start if ``relative``)."""
+        target = height + self._pos[2] if relative else height
+        speed = velocity if velocity > 0 else default_velocity
+        return self.takeoff(group, target, yaw, use_current_yaw, abs(target - self._pos[2]) / speed)
+
+    def land_with_velocity(self, group: int, height: float, relative: bool, yaw: float, use_current_yaw: bool,
+                           velocity: float, default_velocity: float) -> int:
+        """Land at ``velocity`` m/s to ``height`` m (below the start if ``relative``)."""
+        target = self._pos[2] - height if relative else height
+        speed = velocity if velocity > 0 else default_velocity
+        return self.land(group, target, yaw, use_current_yaw, abs(target - self._pos[2]) / speed)
+
+    def stop_command(self, group: int) -> int:
+        """COMMAND_STOP: the planner idles, the motors stop."""
+        if self._in_group(group):
+            self.stop()
+        return 0
+
+    def go_to(self, group: int, relative: bool, linear: bool, goal: Vec3, yaw: float, duration: float) -> int:
+        """Go to ``goal`` m (relative to the current setpoint if ``relative``) and ``yaw`` rad in ``duration`` s."""
+        if self._refused_if_blocked("go_to"):
+            return EBUSY
+        if not self._in_group(group):
+            return 0
+        if linear:
+            self._console("HL: go_to linear=True is not modelled by the simulator; flying the smooth polynomial")
+        with self._lock:
+            t = self._clock()
+            if self.planner.state == PlanState.IDLE:
+                start = TrajEval(self._pos, self._vel, ZERO3, self._yaw, 0.0)
+                self.planner.go_to_from(start, relative, goal, yaw, duration, t)
+            else:
+                self.planner.go_to(relative, goal, yaw, duration, t)
+        return 0
+
+    def define_trajectory(self, ident: int, location: int, kind: int, offset: int, n_pieces: int) -> int:
+        """Name the ``n_pieces`` pieces at byte ``offset`` of trajectory memory trajectory ``ident``."""
+        if ident >= NUM_TRAJECTORY_DEFINITIONS:
+            self._console(f"HL: define_trajectory {ident} refused: ids are 0..{NUM_TRAJECTORY_DEFINITIONS - 1}")
+            return ENOEXEC
+        self._definitions[ident] = (location, kind, offset, n_pieces)
+        return 0
+
+    def start_trajectory(self, group: int, relative: bool, relative_yaw: bool, reversed_: bool, ident: int,
+                         timescale: float) -> int:
+        """Fly trajectory ``ident`` from now, ``timescale`` times slower, shifted to the current setpoint if ``relative``."""
+        if self._refused_if_blocked("start_trajectory"):
+            return EBUSY
+        if not self._in_group(group):
+            return 0
+        location, kind, offset, n_pieces = self._definitions.get(ident, (0, 0, 0, 0))
+        if location != TRAJECTORY_LOCATION_MEM:
+            self._console(f"HL: start_trajectory {ident}: no such trajectory defined (define_trajectory first)")
+            return ENOEXEC
+        if kind != TRAJECTORY_TYPE_POLY4D:
+            self._console(f"HL: start_trajectory {ident}: compressed trajectories are not modelled by the simulator")
+            return ENOEXEC
+        end = offset + n_pieces * PIECE_BYTES
+        if n_pieces == 0 or end > TRAJECTORY_MEMORY_SIZE or not timescale > 0:
+            self._console(f"HL: start_trajectory {ident}: {n_pieces} pieces at {offset} do not fit the trajectory "
+                          f"memory, or time scale {timescale:g} is not positive")
+            return ENOEXEC
+        if relative_yaw:
+            self._console("HL: start_trajectory relative_yaw=True is not modelled by the simulator; yaw as uploaded")
+        pieces = [Piece.unpack(bytes(self.memory[o:o + PIECE_BYTES])) for o in range(offset, end, PIECE_BYTES)]
+        if not all(math.isfinite(c) for p in pieces for axis in p.coeffs for c in axis) or any(
+                not p.duration > 0 for p in pieces):
+            self._console(f"HL: start_trajectory {ident}: the trajectory memory holds no valid pieces there")
+            return ENOEXEC
+        with self._lock:
+            trajectory = Trajectory(pieces, t_begin=self._clock(), timescale=timescale, reversed=reversed_)
+            self.planner.start_trajectory(trajectory, relative, self._pos)
+        return 0
+
+    # -- trajectory memory --------------------------------------------------------
+    def write_memory(self, address: int, data: bytes) -> bool:
+        """Write ``data`` at ``address`` of trajectory memory; False if it does not fit."""
+        if address + len(data) > TRAJECTORY_MEMORY_SIZE:
+            return False
+        self.memory[address:address + len(data)] = data
+        return True
+
+    def read_memory(self, address: int, length: int) -> bytes | None:
+        if address + length > TRAJECTORY_MEMORY_SIZE:
+            return None
+        return bytes(self.memory[address:address + length])

@@ -1,0 +1,89 @@
+"""The simulated firmware's controllers without a radio: PID cascade, planner, packet decoding."""
+
+import math
+import struct
+
+import pytest
+import torch
+from cflib.utils.encoding import compress_quaternion
+
+from sfdeploy.crazyflie.commander_packets import Unsupported, decode_generic, quat_decompress
+from sfdeploy.crazyflie.tables import firmware_params
+from sfdeploy.frames import euler_from_quat, euler_from_quat_floats, quat_from_euler
+from sfdeploy.sim.firmware_setpoint import Mode, Setpoint
+from sfdeploy.sim.pid_cascade import PidCascade
+from sfdeploy.sim.planner import Piece, Planner, PlanState, Trajectory, _polyval, septic
+
+LEVEL = (0.0, 0.0, 0.0)
+
+
+@pytest.fixture
+def params(vehicle):
+    return {p.full_name: p.value for p in firmware_params(vehicle)}
+
+
+def test_septic_meets_both_ends():
+    c = septic(1.5, (0.1, 0.2, 0.3, 0.4), (1.0, -0.5, 0.0, 0.0))
+    assert [_polyval(c, 0.0, k) for k in range(4)] == pytest.approx([0.1, 0.2, 0.3, 0.4])
+    assert [_polyval(c, 1.5, k) for k in range(4)] == pytest.approx([1.0, -0.5, 0.0, 0.0], abs=1e-9)
+
+
+def test_planner_states_follow_the_firmware():
+    p = Planner()
+    assert p.takeoff((1.0, 2.0, 0.0), 0.0, 0.5, 0.0, 2.0, t=10.0)
+    assert not p.takeoff((1.0, 2.0, 0.0), 0.0, 0.5, 0.0, 2.0, t=10.5)  # refused unless idle
+    mid, end = p.current_goal(11.0), p.current_goal(13.0)
+    assert mid.pos == pytest.approx((1.0, 2.0, 0.25)) and mid.vel[2] > 0  # symmetric piece: half way at half time
+    assert end.pos == pytest.approx((1.0, 2.0, 0.5)) and end.vel == (0.0, 0.0, 0.0)
+    assert p.land(end.pos, 0.0, 0.0, 0.0, 1.0, t=13.0) and not p.land(end.pos, 0.0, 0.0, 0.0, 1.0, t=13.1)
+    assert p.current_goal(14.01).pos[2] == pytest.approx(0.0, abs=1e-9) and p.state == PlanState.IDLE
+    assert p.current_goal(14.1) is None  # idle: motors off
+
+
+def test_relative_trajectory_is_shifted_and_stretched():
+    piece = Piece(2.0, (septic(2.0, (0, 0, 0, 0), (1, 0, 0, 0)), (0.0,) * 8, (0.0,) * 8, (0.0,) * 8))
+    p = Planner()
+    p.start_trajectory(Trajectory([piece], t_begin=5.0, timescale=2.0), relative=True, start_from=(0.5, 0.0, 1.0))
+    assert p.current_goal(5.0).pos == pytest.approx((0.5, 0.0, 1.0))
+    half = p.current_goal(7.0)  # half of the stretched 4 s
+    assert half.pos[0] == pytest.approx(1.0) and half.vel[0] == pytest.approx(_polyval(piece.coeffs[0], 1.0, 1) / 2)
+    assert p.current_goal(9.5).pos == pytest.approx((1.5, 0.0, 1.0)) and p.state == PlanState.FLYING  # holds the end
+    raw = struct.pack("<33f", *piece.coeffs[0], *piece.coeffs[1], *piece.coeffs[2], *piece.coeffs[3], 2.0)
+    assert Piece.unpack(raw).coeffs[0] == pytest.approx(piece.coeffs[0])  # cflib's Poly4D layout
+
+
+def test_cascade_signs_and_frames(params):
+    cascade = PidCascade(params.__getitem__, 0.002)
+    forward = Setpoint(mode_x=Mode.VELOCITY, mode_y=Mode.VELOCITY, mode_z=Mode.ABS, mode_yaw=Mode.VELOCITY,
+                       velocity=(1.0, 0.0, 0.0), position=(0.0, 0.0, 0.5))
+    thrust, rates = cascade.step(forward, (0.0, 0.0, 0.4), LEVEL, LEVEL)
+    # 0.1 m low: z PID (kp 2, ki 0.5) asks 0.2005 m/s up; the vz PID (kp 25, ki 15) x 1000 counts + thrustBase 36000
+    vz = 2.0 * 0.1 + 0.5 * 0.1 * 0.01
+    assert thrust * 65536 == pytest.approx(36000 + (25 * vz + 15 * vz * 0.01) * 1000, rel=1e-6)
+    pitch = 25.0 * 1.0 + 1.0 * 1.0 * 0.01  # deg: vx PID on 1 m/s error, then clipped to pLimit 20
+    assert cascade.attitude_desired[1] == pytest.approx(math.radians(min(pitch, 20.0)))  # nose down: forward
+    assert rates[1] > 0  # pitch rate towards nose down
+    yawed = PidCascade(params.__getitem__, 0.002)  # the same world velocity seen at yaw 90 deg: a roll to the right
+    yawed.step(Setpoint(mode_x=Mode.VELOCITY, mode_y=Mode.VELOCITY, mode_z=Mode.ABS, mode_yaw=Mode.ABS,
+                        velocity=(1.0, 0.0, 0.0), position=(0.0, 0.0, 0.5), attitude=(0.0, 0.0, math.pi / 2)),
+               (0.0, 0.0, 0.5), LEVEL, (0.0, 0.0, math.pi / 2))
+    assert yawed.attitude_desired[0] == pytest.approx(math.radians(20.0)) and yawed.attitude_desired[1] == pytest.approx(0.0, abs=1e-6)
+    assert cascade.step(Setpoint(), (0.0, 0.0, 0.4), LEVEL, LEVEL) is None  # the null setpoint: motors off
+
+
+def test_generic_setpoints_decode_like_the_firmware():
+    hover = decode_generic(10, struct.pack("<ffff", 0.2, -0.1, 30.0, 0.4))  # cflib send_hover_setpoint
+    assert (hover.mode_x, hover.mode_z, hover.velocity_body) == (Mode.VELOCITY, Mode.ABS, True)
+    assert hover.attitude_rate[2] == pytest.approx(math.radians(30.0))  # counter-clockwise positive (turn_left)
+    assert decode_generic(5, struct.pack("<ffff", 0, 0, 30.0, 0.4)).attitude_rate[2] == pytest.approx(-math.radians(30))
+    position = decode_generic(7, struct.pack("<ffff", 1.0, 2.0, 0.5, 90.0))
+    assert position.position == (1.0, 2.0, 0.5) and position.attitude[2] == pytest.approx(math.pi / 2)
+    with pytest.raises(Unsupported, match="CPPM emulation"):
+        decode_generic(3, bytes(9))
+
+
+def test_quaternion_compression_round_trips_cflib():
+    q = quat_from_euler(torch.tensor(0.2), torch.tensor(-0.3), torch.tensor(2.5)).tolist()  # w, x, y, z
+    w, x, y, z = quat_decompress(compress_quaternion([q[1], q[2], q[3], q[0]]))
+    assert (w, x, y, z) == pytest.approx(q, abs=3e-3) or (w, x, y, z) == pytest.approx([-c for c in q], abs=3e-3)
+    assert euler_from_quat_floats(tuple(q)) == pytest.approx(euler_from_quat(torch.tensor(q, dtype=torch.float64)).tolist())
