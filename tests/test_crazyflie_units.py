@@ -9,6 +9,7 @@ import torch
 from sfdeploy.crazyflie import crtp
 from sfdeploy.crazyflie.firmware import FirmwareCommander, KalmanVariance
 from sfdeploy.crazyflie.params import load_param_set
+from sfdeploy.crazyflie.tables import firmware_params
 from sfdeploy.crazyflie.setpoint import (ctbr_to_legacy, legacy_thrust_to_fraction, legacy_wire_to_rates,
                                          manual_wire_to_rates)
 from sfdeploy.errors import InputError, SafetyStop
@@ -92,55 +93,62 @@ class _Clock:
         return self.t
 
 
-def _commander(modes=(0, 0, 0)):
-    params = {"flightmode.stabModeRoll": modes[0], "flightmode.stabModePitch": modes[1],
-              "flightmode.stabModeYaw": modes[2], "pid_attitude.roll_kp": 6.0, "pid_attitude.pitch_kp": 6.0,
-              "pid_attitude.yaw_kp": 6.0}
+def _commander(vehicle, modes=(0, 0, 0)):
+    params = {p.full_name: p.value for p in firmware_params(vehicle)}
+    params |= {"flightmode.stabModeRoll": modes[0], "flightmode.stabModePitch": modes[1],
+               "flightmode.stabModeYaw": modes[2]}
     clock = _Clock()
-    return FirmwareCommander(params.__getitem__, clock), clock
+    return FirmwareCommander(params.__getitem__, clock, dt=DT), clock
 
 
-LEVEL = torch.tensor([1.0, 0.0, 0.0, 0.0])
+DT = 0.002
+LEVEL = (1.0, 0.0, 0.0, 0.0)
+AT_REST = (0.0, 0.0, 0.0)
 
 
-def test_thrust_lock_until_zero_thrust():
-    fw, _ = _commander()
+def _command(fw, q=LEVEL):
+    return fw.command(AT_REST, AT_REST, q, 0.0)
+
+
+def test_thrust_lock_until_zero_thrust(vehicle):
+    fw, _ = _commander(vehicle)
     fw.legacy((10.0, 0.0, 0.0), 40000)
-    assert fw.command(LEVEL) is None  # locked: no thrust
+    assert _command(fw) is None  # locked: no thrust
     fw.legacy((0.0, 0.0, 0.0), 0)
     assert not fw.thrust_locked
     fw.legacy((10.0, 0.0, 0.0), 40000)
-    thrust, rates = fw.command(LEVEL)
+    thrust, rates = _command(fw)
     assert thrust == pytest.approx(40000 / PWM_FULL_SCALE)
     assert rates[0] == pytest.approx(math.radians(10.0))
     fw.legacy((0.0, 0.0, 0.0), 500)  # below 1000 -> motors off
-    assert fw.command(LEVEL) is None
+    assert _command(fw) is None
     fw.stop()  # the stop setpoint closes the lock again
     fw.legacy((0.0, 0.0, 0.0), 40000)
-    assert fw.thrust_locked and fw.command(LEVEL) is None
+    assert fw.thrust_locked and _command(fw) is None
 
 
-def test_watchdog_levels_out_then_cuts_motors():
-    fw, clock = _commander()
+def test_watchdog_levels_out_then_cuts_motors(vehicle):
+    fw, clock = _commander(vehicle)
     fw.legacy((0.0, 0.0, 0.0), 0)
     fw.legacy((30.0, 0.0, 0.0), 40000)
     clock.t += 0.4
-    assert fw.command(LEVEL)[1][0] == pytest.approx(math.radians(30.0))
+    assert _command(fw)[1][0] == pytest.approx(math.radians(30.0))
     clock.t += 0.2  # 0.6 s without a setpoint: level out, thrust kept
-    tilted = torch.tensor([math.cos(0.05), math.sin(0.05), 0.0, 0.0])  # rolled 0.1 rad
-    thrust, rates = fw.command(tilted)
+    tilted = (math.cos(0.05), math.sin(0.05), 0.0, 0.0)  # rolled 0.1 rad
+    thrust, rates = _command(fw, tilted)
     assert thrust == pytest.approx(40000 / PWM_FULL_SCALE) and fw.watchdog_state == "level"
-    assert rates[0] == pytest.approx(-6.0 * 0.1, rel=1e-3)  # P loop back to level
+    assert rates[0] == pytest.approx(-(6.0 * 0.1 + 3.0 * 0.1 * DT), rel=1e-6)  # attitude PID (kp 6, ki 3) to level
     clock.t += 1.5  # 2.1 s: motors off and the thrust lock closed
-    assert fw.command(LEVEL) is None and fw.watchdog_state == "shutdown" and fw.thrust_locked
+    assert _command(fw) is None and fw.watchdog_state == "shutdown" and fw.thrust_locked
 
 
-def test_angle_mode_uses_attitude_p_loop():
-    fw, _ = _commander(modes=(1, 1, 0))
+def test_angle_mode_uses_the_attitude_pid(vehicle):
+    fw, _ = _commander(vehicle, modes=(1, 1, 0))
     fw.legacy((0.0, 0.0, 0.0), 0)
     fw.legacy((10.0, 0.0, 0.0), 40000)  # roll angle target 10 deg from level
-    _, rates = fw.command(LEVEL)
-    assert rates[0] == pytest.approx(6.0 * math.radians(10.0), rel=1e-4)
+    _, rates = _command(fw)
+    error = math.radians(10.0)
+    assert rates[0] == pytest.approx(6.0 * error + 3.0 * error * DT, rel=1e-6)  # first tick: kp e + ki e dt
 
 
 def test_kalman_variance_decays_after_reset():

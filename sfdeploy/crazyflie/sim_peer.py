@@ -2,12 +2,16 @@
 
 ``SimCrazyflie`` answers the cflib connection sequence (link source, protocol
 version, log reset, log and param TOCs with CRCs that make cflib's TOC cache
-work, memory count, param values), serves param read/write, log blocks
-(create/append/start/stop/delete/reset, data at the requested period),
-legacy and generic setpoints, extpose, ping, supervisor arming and
-emergency stop. Behind it the simulator runs the firmware rate loop at
-500 Hz (``dt`` 2 ms, one rate-controller tick per step, so a setpoint takes
-effect within 2 ms as on the real firmware) in wall-clock time.
+work, the memory subsystem with the trajectory memory, param values), serves
+param read/write, log blocks (create/append/start/stop/delete/reset, data at
+the requested period), legacy and generic setpoints, high-level commander
+commands, trajectory memory reads and writes, extpose, ping, supervisor arming
+and emergency stop, and prints on the firmware console (port 0) whatever it
+does not act on. It decodes and routes; the firmware behind it is
+:class:`~.firmware.FirmwareCommander` (commander, PID cascade, high-level
+commander). The simulator runs the firmware rate loop at 500 Hz (``dt`` 2 ms,
+one rate-controller tick per step, so a setpoint takes effect within 2 ms as on
+the real firmware) in wall-clock time.
 
 Fault injection (:class:`FaultConfig`): random loss of stream packets (log
 data out; setpoints, extpose, pings in), burst outages (everything, both
@@ -39,13 +43,17 @@ from ..sim.rate_control import make_rate_controller
 from ..sim.realtime import RealtimeVehicle, Snapshot
 from ..vehicle import VehicleModel
 from . import crtp
+from .commander_packets import Unsupported, decode_generic, handle_high_level
 from .firmware import FirmwareCommander, KalmanVariance
 from .motors import firmware_to_vehicle_rotors
 from .tables import LOG_VARIABLES, LogVariable, ParamEntry, Readout, firmware_params
 
 DEFAULT_PORT = 19850
-ENOENT, ENOMEM, E2BIG, EEXIST = 2, 12, 7, 17
+ENOENT, EIO, ENOMEM, E2BIG, EEXIST = 2, 5, 12, 7, 17
 MAX_BLOCKS = 16
+MEM_TYPE_TRAJ = 0x12  # the one memory the peer has: the high-level commander's trajectory memory
+MEM_INFO_NUMBER, MEM_INFO_DETAILS = 1, 2
+MODELLED_CONTROLLERS = {0: "auto (PID)", 1: "PID"}  # stabilizer.controller values the simulator flies
 
 
 @dataclass
@@ -159,7 +167,10 @@ class SimCrazyflie:
         self.param_crc = crtp.toc_crc([(p.type_byte, p.group, p.name) for p in self._params], "param")
         self.log_crc = crtp.toc_crc([(v.type_code, v.group, v.name) for v in LOG_VARIABLES], "log")
         self._fw_rotors = firmware_to_vehicle_rotors(vehicle)
-        self.commander = FirmwareCommander(self.param)
+        self.console_lines: list[str] = []
+        self._console_shown = 0
+        self._console_once: set[str] = set()
+        self.commander = FirmwareCommander(self.param, dt=dt, console=self._console)
         self.kalman = KalmanVariance()
         self.sim = Simulator(vehicle, 1, dt=dt, rate_hz=1.0 / dt, effects=effects, seed=seed)
         self._pending_reset: dict | None = {"p": start, "hover": False}
@@ -247,9 +258,12 @@ class SimCrazyflie:
         snap = self.rt.snapshot()
         p = snap.state.p[0].tolist()
         lock = "locked" if self.commander.thrust_locked else "open"
+        new, self._console_shown = self.console_lines[self._console_shown:], len(self.console_lines)
+        console = f"  console: {new[-1]}" + (f" (+{len(new) - 1} more)" if len(new) > 1 else "") if new else ""
         return (f"t {self.uptime():7.2f} s  pos ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) m  "
                 f"motors {float(snap.motor_command.max()):.2f}  setpoints {self.stats['setpoints']}  "
-                f"thrust {lock}  watchdog {self.commander.watchdog_state}  real time x{self.realtime_factor():.2f}")
+                f"flying {self.commander.setpoint_source}  thrust {lock}  watchdog {self.commander.watchdog_state}  "
+                f"real time x{self.realtime_factor():.2f}{console}")
 
     def summary_line(self) -> str:
         s = self.stats
@@ -284,19 +298,25 @@ class SimCrazyflie:
         return self._param_by_name[name].value
 
     def _write_param(self, entry: ParamEntry, value: float) -> None:
+        name = entry.full_name
         if entry.read_only:
+            self._console(f"PARAM: {name} is read-only; write refused")
+            return
+        if name == "stabilizer.controller" and int(value) not in MODELLED_CONTROLLERS:
+            self._console(f"PARAM: stabilizer.controller {value:g} is not modelled by the simulator (it flies "
+                          f"the PID controller); write refused")
             return
         entry.value = value
         self.stats["param_writes"] += 1
-        name = entry.full_name
         if name == "kalman.resetEstimation" and value:
             self.kalman.reset()
             entry.value = 0
         elif name == "stabilizer.stop" and value:
-            self.commander.emergency_stop()
-            self._event("emergency_stop")
+            self._emergency_stop("stabilizer.stop")
         elif entry.group == "pid_rate":
             self._apply_rate_gains()
+        elif name == "hlCommander.groupmask":
+            self.commander.hl.group_mask = int(value)
 
     def _apply_rate_gains(self) -> None:
         axes = ("roll", "pitch", "yaw")
@@ -348,6 +368,18 @@ class SimCrazyflie:
         else:
             out()
 
+    def _console(self, text: str, once: bool = False) -> None:
+        """Print ``text`` on the firmware console (port 0; cflib's ``console.receivedChar``); ``once``: only the first time."""
+        if once:
+            if text in self._console_once:
+                return
+            self._console_once.add(text)
+        self.console_lines.append(text)
+        self.stats["console_lines"] += 1
+        raw = (text + "\n").encode()
+        for i in range(0, len(raw), crtp.MAX_PAYLOAD):
+            self._send(crtp.CONSOLE, 0, raw[i:i + crtp.MAX_PAYLOAD])
+
     # -- receiving --------------------------------------------------------------
     def _rx_loop(self) -> None:
         while not self._stop.is_set():
@@ -383,9 +415,11 @@ class SimCrazyflie:
         handler = {crtp.LINKCTRL: self._on_linkctrl, crtp.PLATFORM: self._on_platform, crtp.MEM: self._on_mem,
                    crtp.LOGGING: self._on_log, crtp.PARAM: self._on_param, crtp.COMMANDER: self._on_legacy,
                    crtp.COMMANDER_GENERIC: self._on_generic, crtp.LOCALIZATION: self._on_localization,
-                   crtp.SUPERVISOR: self._on_supervisor}.get(pkt.port)
+                   crtp.SUPERVISOR: self._on_supervisor, crtp.SETPOINT_HL: self._on_high_level}.get(pkt.port)
         if handler is None or not pkt.data:
             self.stats["ignored"] += 1
+            self._console(f"CRTP: nothing on the simulated firmware serves port {pkt.port} channel {pkt.channel}"
+                          + ("" if pkt.data else " (empty packet)") + "; ignored", once=True)
             return
         try:
             handler(pkt)
@@ -403,8 +437,25 @@ class SimCrazyflie:
             self._send(crtp.PLATFORM, 1, b"\x00" + struct.pack("<i", crtp.PROTOCOL_VERSION))
 
     def _on_mem(self, pkt: crtp.Packet) -> None:
-        if pkt.channel == 0 and pkt.data[0] == 1:
-            self._send(crtp.MEM, 0, b"\x01\x00")  # no memories
+        """The memory subsystem with one memory, id 0: the trajectory memory (info, read, write)."""
+        hl = self.commander.hl
+        if pkt.channel == 0 and pkt.data[0] == MEM_INFO_NUMBER:
+            self._send(crtp.MEM, 0, bytes((MEM_INFO_NUMBER, 1)))
+        elif pkt.channel == 0 and pkt.data[0] == MEM_INFO_DETAILS and pkt.data[1] == 0:
+            self._send(crtp.MEM, 0, struct.pack("<BBBI8x", MEM_INFO_DETAILS, 0, MEM_TYPE_TRAJ, len(hl.memory)))
+        elif pkt.channel == 1:
+            mem_id, address, length = struct.unpack("<BIB", pkt.data[:6])
+            data = hl.read_memory(address, length) if mem_id == 0 else None
+            self._send(crtp.MEM, 1, pkt.data[:5] + (b"\x00" + data if data is not None else bytes((EIO,))))
+        elif pkt.channel == 2:
+            mem_id, address = struct.unpack("<BI", pkt.data[:5])
+            ok = mem_id == 0 and hl.write_memory(address, pkt.data[5:])
+            if not ok:
+                self._console(f"MEM: write of {len(pkt.data) - 5} bytes at {address} to memory {mem_id} refused "
+                              f"(the trajectory memory, id 0, holds {len(hl.memory)} bytes)")
+            self._send(crtp.MEM, 2, pkt.data[:5] + bytes((0 if ok else EIO,)))
+        else:
+            self._console(f"MEM: memory request {pkt.data[0]} on channel {pkt.channel} not served; ignored", once=True)
 
     def _toc(self, port: int, pkt: crtp.Packet, entries: list, crc: int, log: bool) -> None:
         cmd = pkt.data[0]
@@ -492,6 +543,7 @@ class SimCrazyflie:
     def _on_legacy(self, pkt: crtp.Packet) -> None:
         roll, pitch, yaw, thrust = struct.unpack("<fffH", pkt.data[:14])
         self.stats["setpoints"] += 1
+        self._supervisor_check()
         was_locked = self.commander.thrust_locked
         self.commander.legacy((roll, pitch, yaw), thrust)
         if was_locked and not self.commander.thrust_locked:
@@ -522,36 +574,74 @@ class SimCrazyflie:
         elif pkt.channel == 0 and kind == crtp.GENERIC_MANUAL:
             _, roll, pitch, yaw, thrust, rate = struct.unpack("<BfffHB", pkt.data[:16])
             self.stats["setpoints"] += 1
+            self._supervisor_check()
             self.commander.manual((roll, pitch, yaw), thrust, bool(rate))
             self.max_thrust_counts = max(self.max_thrust_counts, thrust)
             if thrust >= 1000:
                 self._took_off()
         elif pkt.channel == 1 and kind == crtp.META_NOTIFY_SETPOINT_STOP:
+            self.commander.relax_priority()
             self.stats["notify_stops"] += 1
             self._event("notify_stop")
+        elif pkt.channel == 0:
+            try:
+                sp = decode_generic(kind, pkt.data[1:])
+            except Unsupported as e:
+                self.stats["unsupported"] += 1
+                self._console(str(e), once=True)
+                return
+            self.stats["setpoints"] += 1
+            self._supervisor_check()
+            self.commander.setpoint(sp)
+            self._took_off()
         else:
-            self.stats["ignored"] += 1
+            self.stats["unsupported"] += 1
+            self._console(f"CMD: meta command {kind} on channel {pkt.channel} is not supported; ignored", once=True)
+
+    def _supervisor_check(self) -> None:
+        if self.commander.emergency_stopped:
+            self._console("SUP: setpoints ignored: the supervisor is locked after an emergency stop; restart the "
+                          "vehicle", once=True)
+
+    def _on_high_level(self, pkt: crtp.Packet) -> None:
+        """High-level commander (port 8): apply, then answer [command, 2 bytes, result] as the firmware does."""
+        self.stats["hl_commands"] += 1
+        try:
+            result = handle_high_level(self.commander.hl, pkt.data, self.param)
+        except Unsupported as e:
+            self.stats["unsupported"] += 1
+            self._console(str(e), once=True)
+            result = 8  # ENOEXEC
+        if pkt.data[0] == 0:
+            self._param_by_name["hlCommander.groupmask"].value = self.commander.hl.group_mask
+        if result == 0 and pkt.data[0] in (1, 4, 5, 7, 9, 12, 13):
+            self._took_off()
+        self._send(crtp.SETPOINT_HL, pkt.channel, pkt.data[:3].ljust(3, b"\0") + bytes((result & 0xFF,)))
 
     def _on_localization(self, pkt: crtp.Packet) -> None:
         if pkt.channel == 1 and pkt.data[0] == crtp.LOC_EXT_POSE:
             self.last_extpose = struct.unpack("<fffffff", pkt.data[1:29])
             self.stats["extpose"] += 1
         elif pkt.channel == 1 and pkt.data[0] == crtp.LOC_EMERGENCY_STOP:
-            self.commander.emergency_stop()
-            self._event("emergency_stop")
+            self._emergency_stop("localization emergency stop")
+
+    def _emergency_stop(self, why: str) -> None:
+        self.commander.emergency_stop()
+        self._event("emergency_stop")
+        self._console(f"SUP: {why}: motors stopped, supervisor locked until the vehicle restarts")
 
     def _on_supervisor(self, pkt: crtp.Packet) -> None:
         cmd = pkt.data[0]
         if pkt.channel == 1 and cmd == crtp.SUP_ARM:
             self._send(crtp.SUPERVISOR, 1, bytes((0x80 | cmd, 1, pkt.data[1] if len(pkt.data) > 1 else 1)))
         elif pkt.channel == 1 and cmd == crtp.SUP_EMERGENCY_STOP:
-            self.commander.emergency_stop()
-            self._event("emergency_stop")
+            self._emergency_stop("supervisor emergency stop")
 
     # -- the 500 Hz side --------------------------------------------------------
     def _command(self, sim_time: float):
         self._apply_reset()
-        return self.commander.command(self.sim.state.q[0])
+        s = self.sim.state
+        return self.commander.command(tuple(s.p[0].tolist()), tuple(s.v[0].tolist()), tuple(s.q[0].tolist()), sim_time)
 
     def _supervisor_bits(self, flying: bool) -> int:
         c = self.commander
@@ -572,7 +662,8 @@ class SimCrazyflie:
         return Readout(p=tuple(s.p[0].tolist()), v=tuple(s.v[0].tolist()), q=tuple(s.q[0].tolist()),
                        w=tuple(s.w[0].tolist()), specific_force=tuple(snap.specific_force.tolist()), motors=motors,
                        rotor_speed=tuple(speed[i] for i in fw), vbat=vbat, kalman_var=self.kalman.value(),
-                       extpose=self.last_extpose, supervisor=self._supervisor_bits(max(motors) > 0))
+                       extpose=self.last_extpose, supervisor=self._supervisor_bits(max(motors) > 0),
+                       target=self.commander.target_position)
 
     def realtime_factor(self) -> float:
         """Simulated time per wall-clock time since the last call (below 1: the host is too slow for 500 Hz)."""

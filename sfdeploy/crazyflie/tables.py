@@ -3,7 +3,8 @@
 Names, types and units follow the stock Crazyflie firmware: ``gyro.*`` in
 deg/s, ``acc.*`` in g, ``pm.vbat`` in V, ``stateEstimate.*`` in m, m/s and a
 unit quaternion, ``kalman.varP*`` in m^2. ``motor.m1..m4`` (PWM counts, 0..65535) and
-``rpm.m1..m4`` are in the firmware's motor order M1..M4 (see :mod:`.motors`).
+``rpm.m1..m4`` are in the firmware's motor order M1..M4 (see :mod:`.motors`);
+``ctrltarget.x/y/z`` (m) is the position of the setpoint being flown.
 """
 
 from __future__ import annotations
@@ -54,7 +55,10 @@ def firmware_params(vehicle: VehicleModel) -> list[ParamEntry]:
     for axis, (kp, ki, kd) in {"roll": (6.0, 3.0, 0.0), "pitch": (6.0, 3.0, 0.0), "yaw": (6.0, 1.0, 0.35)}.items():
         out += [ParamEntry("pid_attitude", f"{axis}_kp", "float", kp),
                 ParamEntry("pid_attitude", f"{axis}_ki", "float", ki),
-                ParamEntry("pid_attitude", f"{axis}_kd", "float", kd)]
+                ParamEntry("pid_attitude", f"{axis}_kd", "float", kd),
+                ParamEntry("pid_attitude", f"{axis}_kff", "float", 0.0)]
+    out.append(ParamEntry("pid_attitude", "yawMaxDelta", "float", 0.0))
+    out += _position_pid_params()
     out += [
         ParamEntry("kalman", "resetEstimation", "uint8", 0),
         ParamEntry("kalman", "initialX", "float", 0.0), ParamEntry("kalman", "initialY", "float", 0.0),
@@ -66,6 +70,29 @@ def firmware_params(vehicle: VehicleModel) -> list[ParamEntry]:
         ParamEntry("firmware", "modified", "uint8", 0, read_only=True),
         ParamEntry("cpu", "flash", "uint16", 1024, read_only=True),
     ]
+    return out
+
+
+POSITION_PID_DEFAULTS: dict[str, tuple[float, float, float]] = {
+    "posCtlPid.x": (2.0, 0.0, 0.0), "posCtlPid.y": (2.0, 0.0, 0.0), "posCtlPid.z": (2.0, 0.5, 0.0),
+    "velCtlPid.vx": (25.0, 1.0, 0.0), "velCtlPid.vy": (25.0, 1.0, 0.0), "velCtlPid.vz": (25.0, 15.0, 0.0),
+}
+"""(kp, ki, kd) of the firmware position and velocity PIDs (platform_defaults_cf2.h; m/s per m, deg per m/s)."""
+
+
+def _position_pid_params() -> list[ParamEntry]:
+    """posCtlPid.*, velCtlPid.* and hlCommander.* with the stock CF2 defaults (see :mod:`sfdeploy.sim.pid_cascade`)."""
+    out = []
+    for prefix, gains in POSITION_PID_DEFAULTS.items():
+        group, axis = prefix.split(".")
+        kff = "KFF" if group == "velCtlPid" else "Kff"
+        out += [ParamEntry(group, f"{axis}{k}", "float", g) for k, g in zip(("Kp", "Ki", "Kd", kff), (*gains, 0.0))]
+    out += [ParamEntry("posCtlPid", "thrustBase", "uint16", 36000), ParamEntry("posCtlPid", "thrustMin", "uint16", 20000),
+            ParamEntry("posCtlPid", "rLimit", "float", 20.0), ParamEntry("posCtlPid", "pLimit", "float", 20.0),
+            ParamEntry("posCtlPid", "xVelMax", "float", 1.0), ParamEntry("posCtlPid", "yVelMax", "float", 1.0),
+            ParamEntry("posCtlPid", "zVelMax", "float", 1.0),
+            ParamEntry("hlCommander", "vtoff", "float", 0.5), ParamEntry("hlCommander", "vland", "float", 0.5),
+            ParamEntry("hlCommander", "groupmask", "uint8", 0)]
     return out
 
 
@@ -84,6 +111,7 @@ class Readout:
     kalman_var: float
     extpose: tuple[float, ...]  # x, y, z, qx, qy, qz, qw of the last extpose (zeros before one)
     supervisor: int
+    target: tuple[float, float, float] = (0.0, 0.0, 0.0)  # position of the setpoint being flown, m
 
 
 @dataclass(frozen=True)
@@ -115,5 +143,6 @@ LOG_VARIABLES: list[LogVariable] = [
     *_vec("kalman", "varPX varPY varPZ", "float", lambda r, i: r.kalman_var),
     *_vec("locSrv", "x y z qx qy qz qw", "float", lambda r, i: r.extpose[i]),
     LogVariable("supervisor", "info", "uint16", lambda r: float(r.supervisor)),
+    *_vec("ctrltarget", "x y z", "float", lambda r, i: r.target[i]),
 ]
 """The log TOC, in TOC order (id = index)."""
