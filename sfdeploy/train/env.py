@@ -62,7 +62,8 @@ class StepResult:
     reward; terminated (crash or deviation); truncated (episode length reached);
     final_critic_obs (n, D) critic observation of the truncated envs before their reset;
     err_xy: x-y distance to the reference, m; done_lengths, done_returns (m,): steps and
-    undiscounted return of the episodes that ended in this step."""
+    undiscounted return of the episodes that ended in this step (in the order of their env index);
+    final_obs (m, D): their last actor observation before the reset (only when the env keeps them)."""
 
     reward: torch.Tensor
     terminated: torch.Tensor
@@ -71,14 +72,17 @@ class StepResult:
     err_xy: torch.Tensor
     done_lengths: torch.Tensor
     done_returns: torch.Tensor
+    final_obs: torch.Tensor | None = None
 
 
 class TrainEnv:
-    """``num_envs`` quadrotors of ``vehicle`` under the training config ``cfg``."""
+    """``num_envs`` quadrotors of ``vehicle`` under the training config ``cfg``; ``final_observations``: each
+    step also returns the last actor observation of the episodes it ends (what gymnasium's autoreset reports)."""
 
     def __init__(self, vehicle: VehicleModel, cfg: TrainConfig, device: str | torch.device = "cpu",
-                 compile_sim: bool = False):
+                 compile_sim: bool = False, final_observations: bool = False):
         self.vehicle = vehicle
+        self.final_observations = final_observations
         self.cfg = cfg
         self.device = torch.device(device)
         self.B = cfg.num_envs
@@ -219,8 +223,9 @@ class TrainEnv:
         err_xy = (state.p[:, :2] - ref[:, :2]).norm(dim=-1)
         done_ids = (terminated | truncated).nonzero().squeeze(-1)
         lengths, returns = self.steps[done_ids].clone(), self.episode_return[done_ids].clone()
+        final_obs = self.observations(done_ids)[0] if self.final_observations and len(done_ids) else None
         self.reset(done_ids)
-        return StepResult(reward, terminated, truncated, final_critic, err_xy, lengths, returns)
+        return StepResult(reward, terminated, truncated, final_critic, err_xy, lengths, returns, final_obs)
 
     def _reward(self, state: State, ref: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         up_z = quat_to_rotmat(state.q)[:, 2, 2]
