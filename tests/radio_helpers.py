@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 
 from sfdeploy.crazyflie.link import CrazyflieLink
-from sfdeploy.crazyflie.sim_peer import FaultConfig, SimCrazyflie
+from sfdeploy.crazyflie.sim_peer import CLIENT_TIMEOUT, FaultConfig, SimCrazyflie
 from sfdeploy.flight.safety import SafetyConfig
 from sfdeploy.flight.session import FlyOptions, FlySummary, fly
 from sfdeploy.trajectories import make_trajectory
@@ -34,6 +34,13 @@ CFLIB_THREADS = ("UdpReceiveThread", "IncomingPacketHandlerThread", "ParamUpdate
 def start_peer(vehicle, seed: int = 0, **faults) -> SimCrazyflie:
     """A simulated Crazyflie on a free loopback port, started."""
     return SimCrazyflie(vehicle, port=0, seed=seed, faults=FaultConfig(**faults)).start()
+
+
+def wait_released(peer: SimCrazyflie) -> None:
+    """Wait until an in-process peer serves the next sender (it serves one client until that one is silent
+    for CLIENT_TIMEOUT; cflib sends nothing when it closes)."""
+    while peer.client_idle() <= CLIENT_TIMEOUT:
+        time.sleep(0.02)
 
 
 def try_realtime() -> int | None:
@@ -154,8 +161,10 @@ class Ticks:
 
 
 def fly_over_peer(peer: SimCrazyflie, vehicle, controller, tmp_path: Path, cache_dir: Path, *, speed="normal",
-                  laps=1.0, safety: SafetyConfig | None = None, **link_options) -> tuple[FlySummary, CrazyflieLink, Ticks]:
-    """Connect a CrazyflieLink to ``peer`` and fly one figure-eight plan with the normal session."""
+                  laps=1.0, safety: SafetyConfig | None = None, plan: dict | None = None,
+                  **link_options) -> tuple[FlySummary, CrazyflieLink, Ticks]:
+    """Connect a CrazyflieLink to ``peer`` and fly one figure-eight plan with the normal session
+    (``plan``: FlyOptions timing overrides, e.g. a shorter take-off)."""
     link = CrazyflieLink(peer.uri, vehicle, cache_dir=cache_dir, **link_options)
     ticks = Ticks()
     safety = safety or SafetyConfig(battery_range=vehicle.battery_range)
@@ -164,7 +173,7 @@ def fly_over_peer(peer: SimCrazyflie, vehicle, controller, tmp_path: Path, cache
     try:
         with realtime():
             summary = fly(link, controller, make_trajectory("figure8", speed, laps=laps),
-                          FlyOptions(out_dir=tmp_path, name="flight", plot=False), safety, {"test": True},
+                          FlyOptions(out_dir=tmp_path, name="flight", plot=False, **(plan or {})), safety, {"test": True},
                           on_tick=ticks)
     finally:
         gc.unfreeze()

@@ -6,7 +6,7 @@ import time
 
 import pytest
 import torch
-from radio_helpers import leftover_threads, start_peer
+from radio_helpers import leftover_threads, start_peer, wait_released
 
 from sfdeploy.cli.main import main
 from sfdeploy.crazyflie import params
@@ -18,10 +18,17 @@ from sfdeploy.types import CTBR
 
 
 @pytest.fixture(scope="module")
-def peer(vehicle):
+def module_peer(vehicle):
     p = start_peer(vehicle)
     yield p
     p.stop()
+
+
+@pytest.fixture
+def peer(module_peer):
+    """The module's peer, once the previous test's client has been released."""
+    wait_released(module_peer)
+    return module_peer
 
 
 def test_second_connect_uses_the_toc_cache(peer, tmp_path):
@@ -34,6 +41,7 @@ def test_second_connect_uses_the_toc_cache(peer, tmp_path):
         times.append(conn.connect_time)
         items.append(peer.stats["log_toc_items"] + peer.stats["param_toc_items"] - before)
         assert conn.close()
+        wait_released(peer)
     print(f"connect times: first {times[0] * 1e3:.0f} ms (TOC download), second {times[1] * 1e3:.0f} ms (cache)")
     assert items[0] == len(peer._params) + len(LOG_VARIABLES)  # every TOC entry was downloaded once
     assert items[1] == 0  # the second connection read both TOCs from the cache
@@ -60,8 +68,9 @@ def _cache_in_tmp(tmp_path, monkeypatch):
     monkeypatch.setenv("SFDEPLOY_CACHE", str(tmp_path / "cache"))
 
 
-def _push(uri, path, capsys):
-    code = main(["firmware", "push", str(path), "--uri", uri])
+def _push(peer, path, capsys):
+    code = main(["firmware", "push", str(path), "--uri", peer.uri])
+    wait_released(peer)
     return code, capsys.readouterr()
 
 
@@ -70,17 +79,17 @@ def test_firmware_push_refuses_bad_sets_and_writes_nothing(peer, tmp_path, capsy
     writes = peer.stats["param_writes"]
     bad_name = tmp_path / "typo.yaml"
     bad_name.write_text("params:\n  pid_rate.roll_kp: 300\n  flightmode.stabModeRol: 0\n")
-    code, out = _push(peer.uri, bad_name, capsys)
+    code, out = _push(peer, bad_name, capsys)
     assert code == 2
     assert out.err.strip() == ("error: " + str(bad_name) + ": nothing written: flightmode.stabModeRol: not a "
                                "parameter on the vehicle (did you mean flightmode.stabModeRoll?)")
     bad_range = tmp_path / "range.yaml"
     bad_range.write_text("params:\n  pid_rate.roll_kp: 300\n  flightmode.stabModePitch: 4\n")
-    code, out = _push(peer.uri, bad_range, capsys)
+    code, out = _push(peer, bad_range, capsys)
     assert code == 2 and "flightmode.stabModePitch: 4 is outside the plausible range 0..1" in out.err
     read_only = tmp_path / "ro.yaml"
     read_only.write_text("params:\n  pid_rate.roll_kp: 300\n  cpu.flash: 5\n  kalman.robustTdoa: 300\n")
-    code, out = _push(peer.uri, read_only, capsys)
+    code, out = _push(peer, read_only, capsys)
     assert code == 2 and "cpu.flash: read-only" in out.err and "kalman.robustTdoa: 300 does not fit uint8" in out.err
     assert peer.stats["param_writes"] == writes
     assert {n: peer.param(n) for n in before} == before
@@ -89,7 +98,9 @@ def test_firmware_push_refuses_bad_sets_and_writes_nothing(peer, tmp_path, capsy
 def test_firmware_push_pull_diff(peer, capsys, tmp_path):
     assert main(["firmware", "push", "stock_rate_gains", "--uri", peer.uri]) == 0
     assert "already set" in capsys.readouterr().out
+    wait_released(peer)
     assert main(["firmware", "diff", "simpleflight_rate_mode", "--uri", peer.uri, "--json"]) in (0, 1)
+    wait_released(peer)
     out = tmp_path / "pulled.yaml"
     assert main(["firmware", "pull", "stock_rate_gains", "--uri", peer.uri, "-o", str(out)]) == 0
     pulled = params.load_param_set(str(out))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from ..errors import InputError
 from .common import add_effects_arg, add_vehicle_arg, console, effects_from_args, vehicle_from_args
@@ -65,8 +66,14 @@ def run(args: argparse.Namespace) -> int:
     console.print(f"sim-server: simulated Crazyflie ({vehicle.name}) on {peer.uri}, rate loop {args.rate_hz:g} Hz, "
                   f"faults: {faults.describe()}", soft_wrap=True)
 
+    reported = {"malformed": 0}
+
     def status(pr: SimCrazyflie) -> None:
         console.print(f"[dim]{pr.status_line()}[/]", soft_wrap=True)
+        if pr.stats["malformed"] > reported["malformed"]:
+            reported["malformed"] = pr.stats["malformed"]
+            console.print(f"sim-server: {pr.stats['malformed']} malformed packets dropped, the last: "
+                          f"{pr.last_malformed}", soft_wrap=True, markup=False, style="yellow")
 
     try:
         peer.serve(args.duration, on_status=None if args.quiet else status)
@@ -74,4 +81,7 @@ def run(args: argparse.Namespace) -> int:
         pass
     died = " (died as asked)" if peer.event_time("died") else ""
     console.print(f"sim-server: stopped{died}; {peer.summary_line()}", soft_wrap=True)
+    if peer.failure is not None:
+        print(f"error: sim-server: {peer.failure}; stopped", file=sys.stderr)
+        return 1
     return 0

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from ..sim.firmware_setpoint import Mode, Setpoint
 from ..sim.high_level import ENOEXEC, HighLevelCommander
 from ..units import deg_to_rad
+from .crtp import unpack_finite
 
 
 class Unsupported(Exception):
@@ -67,11 +68,11 @@ def decode_generic(kind: int, payload: bytes) -> Setpoint:
     name = GENERIC_NAMES.get(kind, f"type {kind}")
     yaw_sign = -1.0 if kind in LEGACY_YAW_TYPES else 1.0
     if kind in (1, 8):
-        vx, vy, vz, yawrate = struct.unpack("<ffff", payload[:16])
+        vx, vy, vz, yawrate = unpack_finite("<ffff", payload[:16])
         return Setpoint(mode_x=Mode.VELOCITY, mode_y=Mode.VELOCITY, mode_z=Mode.VELOCITY, mode_yaw=Mode.VELOCITY,
                         velocity=(vx, vy, vz), attitude_rate=(0.0, 0.0, yaw_sign * _rad(yawrate)), source=name)
     if kind in (2, 9, 4):
-        roll, pitch, yawrate, z = struct.unpack("<ffff", payload[:16])
+        roll, pitch, yawrate, z = unpack_finite("<ffff", payload[:16])
         z_mode = Mode.VELOCITY if kind == 4 else Mode.ABS
         return Setpoint(mode_z=z_mode, mode_roll=Mode.ABS, mode_pitch=Mode.ABS, mode_yaw=Mode.VELOCITY,
                         position=(0.0, 0.0, z if z_mode == Mode.ABS else 0.0),
@@ -79,19 +80,19 @@ def decode_generic(kind: int, payload: bytes) -> Setpoint:
                         attitude=(_rad(roll), -_rad(pitch), 0.0), attitude_rate=(0.0, 0.0, yaw_sign * _rad(yawrate)),
                         source=name)
     if kind in (5, 10):
-        vx, vy, yawrate, z = struct.unpack("<ffff", payload[:16])
+        vx, vy, yawrate, z = unpack_finite("<ffff", payload[:16])
         return Setpoint(mode_x=Mode.VELOCITY, mode_y=Mode.VELOCITY, mode_z=Mode.ABS, mode_yaw=Mode.VELOCITY,
                         position=(0.0, 0.0, z), velocity=(vx, vy, 0.0), velocity_body=True,
                         attitude_rate=(0.0, 0.0, yaw_sign * _rad(yawrate)), source=name)
     if kind == 6:
-        v = struct.unpack("<hhhhhhhhhIhhh", payload[:28])
+        v = unpack_finite("<hhhhhhhhhIhhh", payload[:28])
         rates = tuple(r / 1000.0 for r in v[10:13])
         return Setpoint(mode_x=Mode.ABS, mode_y=Mode.ABS, mode_z=Mode.ABS, mode_quat=Mode.ABS,
                         position=tuple(x / 1000.0 for x in v[0:3]), velocity=tuple(x / 1000.0 for x in v[3:6]),
                         acceleration=tuple(x / 1000.0 for x in v[6:9]), quat=quat_decompress(v[9]),
                         attitude_rate=(rates[0], -rates[1], rates[2]), source=name)
     if kind == 7:
-        x, y, z, yaw = struct.unpack("<ffff", payload[:16])
+        x, y, z, yaw = unpack_finite("<ffff", payload[:16])
         return Setpoint(mode_x=Mode.ABS, mode_y=Mode.ABS, mode_z=Mode.ABS, mode_yaw=Mode.ABS, position=(x, y, z),
                         attitude=(0.0, 0.0, _rad(yaw)), source=name)
     raise Unsupported(f"CMD: generic setpoint {name} is not supported by the simulated firmware; ignored")
@@ -112,15 +113,15 @@ def handle_high_level(hl: HighLevelCommander, data: bytes, param: Callable[[str]
         hl.group_mask = body[0]
         return 0
     if cmd in (1, 2):  # deprecated: height, duration; yaw 0
-        group, height, duration = struct.unpack("<Bff", body[:9])
+        group, height, duration = unpack_finite("<Bff", body[:9])
         fn = hl.takeoff if cmd == 1 else hl.land
         return fn(group, height, 0.0, False, duration)
     if cmd in (7, 8):
-        group, height, yaw, use_current_yaw, duration = struct.unpack("<Bff?f", body[:14])
+        group, height, yaw, use_current_yaw, duration = unpack_finite("<Bff?f", body[:14])
         fn = hl.takeoff if cmd == 7 else hl.land
         return fn(group, height, yaw, use_current_yaw, duration)
     if cmd in (9, 10):
-        group, height, relative, yaw, use_current_yaw, velocity = struct.unpack("<Bf?f?f", body[:15])
+        group, height, relative, yaw, use_current_yaw, velocity = unpack_finite("<Bf?f?f", body[:15])
         if cmd == 9:
             return hl.takeoff_with_velocity(group, height, relative, yaw, use_current_yaw, velocity,
                                             float(param("hlCommander.vtoff")))
@@ -129,19 +130,19 @@ def handle_high_level(hl: HighLevelCommander, data: bytes, param: Callable[[str]
     if cmd == 3:
         return hl.stop_command(body[0])
     if cmd == 4:
-        group, relative, x, y, z, yaw, duration = struct.unpack("<BBfffff", body[:22])
+        group, relative, x, y, z, yaw, duration = unpack_finite("<BBfffff", body[:22])
         return hl.go_to(group, bool(relative), False, (x, y, z), yaw, duration)
     if cmd == 12:
-        group, relative, linear, x, y, z, yaw, duration = struct.unpack("<BBBfffff", body[:23])
+        group, relative, linear, x, y, z, yaw, duration = unpack_finite("<BBBfffff", body[:23])
         return hl.go_to(group, bool(relative), bool(linear), (x, y, z), yaw, duration)
     if cmd == 5:
-        group, relative, reversed_, ident, timescale = struct.unpack("<BBBBf", body[:8])
+        group, relative, reversed_, ident, timescale = unpack_finite("<BBBBf", body[:8])
         return hl.start_trajectory(group, bool(relative), False, bool(reversed_), ident, timescale)
     if cmd == 13:
-        group, relative, relative_yaw, reversed_, ident, timescale = struct.unpack("<BBBBBf", body[:9])
+        group, relative, relative_yaw, reversed_, ident, timescale = unpack_finite("<BBBBBf", body[:9])
         return hl.start_trajectory(group, bool(relative), bool(relative_yaw), bool(reversed_), ident, timescale)
     if cmd == 6:
-        ident, location, kind, offset, n_pieces = struct.unpack("<BBBIB", body[:8])
+        ident, location, kind, offset, n_pieces = unpack_finite("<BBBIB", body[:8])
         return hl.define_trajectory(ident, location, kind, offset, n_pieces)
     name = HL_NAMES.get(cmd, f"command {cmd}")
     raise Unsupported(f"HL: high-level {name} is not supported by the simulated firmware; ignored (error {ENOEXEC})")

@@ -13,6 +13,11 @@ when the link dies. Here every blocking step has a timeout:
 - :meth:`CflibConnection.close` runs ``close_link`` on a helper thread and
   gives up after ``timeout`` s.
 
+cflib's packet thread catches an exception in any packet callback (its own
+decoders' and ours) and logs it; :attr:`CflibConnection.callback_errors`
+counts those while the connection is open (every cflib connection of the
+process), so that malformed input is seen, not just survived.
+
 The same code serves ``radio://`` (a real Crazyradio) and ``udp://`` (the simulated peer).
 """
 
@@ -35,6 +40,22 @@ def default_cache_dir() -> Path:
 
 
 _drivers_lock = threading.Lock()
+_CFLIB_CALLBACK_ERROR = "Exception while doing callback"  # what cflib's packet thread logs when a callback raised
+
+
+class CallbackErrors(logging.Handler):
+    """Counts the callback exceptions cflib's packet thread caught and logged; ``last`` is the last one's final line."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.ERROR)
+        self.count = 0
+        self.last = ""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = record.getMessage()
+        if text.startswith(_CFLIB_CALLBACK_ERROR):
+            self.count += 1
+            self.last = [ln for ln in text.splitlines() if ln.strip()][-1].strip()
 
 
 def init_cflib_drivers() -> None:
@@ -65,6 +86,7 @@ class CflibConnection:
         self.lost = threading.Event()
         self.lost_reason = ""
         self._error_reported = False
+        self.callback_errors = CallbackErrors()
 
     def open(self):
         """Connect and wait until fully connected; returns the cflib ``Crazyflie``. Raises LinkError."""
@@ -74,6 +96,7 @@ class CflibConnection:
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         cf = Crazyflie(rw_cache=str(self.cache_dir))
         self.cf = cf
+        logging.getLogger("cflib.crazyflie").addHandler(self.callback_errors)
         ready = threading.Event()
         failure: list[str] = []
 
@@ -127,6 +150,7 @@ class CflibConnection:
         cf, self.cf = self.cf, None
         if cf is None:
             return True
+        logging.getLogger("cflib.crazyflie").removeHandler(self.callback_errors)
 
         def close_link() -> None:
             try:

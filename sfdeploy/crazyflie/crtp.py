@@ -133,6 +133,15 @@ def pack_value(fmt: str, value: float) -> bytes:
     return struct.pack(fmt, min(max(v, lo), hi))
 
 
+def unpack_finite(fmt: str, data: bytes) -> tuple:
+    """``struct.unpack`` of a packet's fields that refuses a non-finite float (ValueError: the simulated
+    Crazyflie counts the packet as malformed instead of flying NaN into its controller)."""
+    values = struct.unpack(fmt, data)
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"non-finite value in {values}")
+    return values
+
+
 def toc_item(ident: int, type_byte: int, group: str, name: str) -> bytes:
     """Payload of a v2 TOC item reply after the command byte: ``<u16 id> <type> group\\0 name\\0``."""
     body = struct.pack("<HB", ident, type_byte) + group.encode() + b"\0" + name.encode() + b"\0"

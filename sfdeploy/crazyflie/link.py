@@ -348,6 +348,8 @@ class CrazyflieLink(Link):
             out["tx_jitter_ms"] = (max(gaps) - min(gaps)) * 1e3
         if self.mocap is not None:
             out["mocap_hz"] = self.mocap.rate()
+        if self.conn.callback_errors.count:
+            out["rx_errors"] = f"{self.conn.callback_errors.count} (last: {self.conn.callback_errors.last})"
         warnings = [w for w, bad in (("state late", out.get("state_age_ms", 0.0) > 30.0),
                                      ("packet loss", out["loss_pct"] > 10.0),
                                      ("weak radio", self.rssi is not None and self.rssi > 80.0),

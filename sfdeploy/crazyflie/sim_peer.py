@@ -13,6 +13,14 @@ commander). The simulator runs the firmware rate loop at 500 Hz (``dt`` 2 ms,
 one rate-controller tick per step, so a setpoint takes effect within 2 ms as on
 the real firmware) in wall-clock time.
 
+Hostile or broken input never stops it: every datagram is decoded inside a guard, and whatever
+cannot be decoded or applied (too long, too short, a non-finite setpoint, a parameter value the
+simulator cannot fly) is dropped, counted in ``stats["malformed"]`` with the last reason in
+:attr:`SimCrazyflie.last_malformed`, and serving goes on. It serves one client (the first sender)
+until that client has been silent for ``CLIENT_TIMEOUT`` s (cflib pings every 0.1 s); datagrams
+from anyone else meanwhile are dropped and counted in ``stats["foreign"]``. :meth:`SimCrazyflie.serve`
+watches its worker threads and ends with :attr:`SimCrazyflie.failure` set if one of them died.
+
 Fault injection (:class:`FaultConfig`): random loss of stream packets (log
 data out; setpoints, extpose, pings in), burst outages (everything, both
 ways), added one-way delay, a peer that dies, an overridden battery reading.
@@ -26,6 +34,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import math
 import random
 import socket
 import struct
@@ -49,6 +58,8 @@ from .motors import firmware_to_vehicle_rotors
 from .tables import LOG_VARIABLES, LogVariable, ParamEntry, Readout, firmware_params
 
 DEFAULT_PORT = 19850
+MAX_DATAGRAM = 1 + crtp.MAX_PAYLOAD  # bytes: one CRTP packet per UDP datagram (cflib's UDP driver)
+CLIENT_TIMEOUT = 0.5  # s of silence after which the peer serves the next sender (cflib pings every 0.1 s)
 ENOENT, EIO, ENOMEM, E2BIG, EEXIST = 2, 5, 12, 7, 17
 MAX_BLOCKS = 16
 MEM_TYPE_TRAJ = 0x12  # the one memory the peer has: the high-level commander's trajectory memory
@@ -185,6 +196,10 @@ class SimCrazyflie:
         self._blocks: dict[int, _Block] = {}
         self._blocks_lock = threading.Lock()
         self._client: tuple[str, int] | None = None
+        self._client_seen = 0.0  # time.monotonic() of the client's last datagram
+        self.last_malformed = ""  # why the last malformed packet was dropped
+        self.failure: str | None = None  # set when a worker thread died (serve() then ends)
+        self._rx_error = ""
         self._rng = random.Random(seed)
         self.flight_t0: float | None = None
         self.alive = False
@@ -238,16 +253,30 @@ class SimCrazyflie:
 
     def serve(self, duration: float | None = None, on_status: Callable[["SimCrazyflie"], None] | None = None,
               status_period: float = 2.0) -> None:
-        """Run until ``duration`` s have passed, the peer died, or Ctrl-C."""
+        """Run until ``duration`` s have passed, the peer died, a worker thread died (:attr:`failure`), or Ctrl-C."""
         self.start()
         t_end = None if duration is None else time.monotonic() + duration
+        next_status = time.monotonic() + status_period
         try:
             while self.alive and (t_end is None or time.monotonic() < t_end):
-                self._stop.wait(status_period)
-                if on_status is not None and self.alive:
+                self._stop.wait(min(0.1, status_period))
+                if self._check_workers():
+                    break
+                if on_status is not None and self.alive and time.monotonic() >= next_status:
+                    next_status += status_period
                     on_status(self)
         finally:
             self.stop()
+
+    def _check_workers(self) -> bool:
+        """Set :attr:`failure` (and return True) if the receive or the simulator thread has died."""
+        if not self.alive or self._stop.is_set():
+            return False
+        if self._rx_thread is not None and not self._rx_thread.is_alive():
+            self.failure = f"the CRTP receive thread died ({self._rx_error or 'no reason recorded'})"
+        else:
+            self.failure = self.rt.death()
+        return self.failure is not None
 
     def uptime(self) -> float:
         """The vehicle clock: s since the peer was created (log timestamps count in it)."""
@@ -263,13 +292,18 @@ class SimCrazyflie:
         return (f"t {self.uptime():7.2f} s  pos ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) m  "
                 f"motors {float(snap.motor_command.max()):.2f}  setpoints {self.stats['setpoints']}  "
                 f"flying {self.commander.setpoint_source}  thrust {lock}  watchdog {self.commander.watchdog_state}  "
-                f"real time x{self.realtime_factor():.2f}{console}")
+                f"real time x{self.realtime_factor():.2f}{self._rejected_text()}{console}")
+
+    def _rejected_text(self) -> str:
+        s = self.stats
+        return "".join(f"  {s[k]} {k}" for k in ("malformed", "foreign") if s[k])
 
     def summary_line(self) -> str:
         s = self.stats
         return (f"{s['rx']} packets in, {s['tx']} out, {s['setpoints']} setpoints, {s['stops']} stops, "
                 f"{s['extpose']} extposes, {s['param_writes']} param writes, "
-                f"{s['dropped_in'] + s['dropped_out']} dropped by fault injection, "
+                f"{s['dropped_in'] + s['dropped_out']} dropped by fault injection, {s['malformed']} malformed, "
+                f"{s['foreign']} from other senders ignored, "
                 f"simulated time x{self.mean_realtime_factor():.2f} of wall-clock time")
 
     def mean_realtime_factor(self) -> float:
@@ -298,6 +332,8 @@ class SimCrazyflie:
         return self._param_by_name[name].value
 
     def _write_param(self, entry: ParamEntry, value: float) -> None:
+        """Apply a write; a value the simulator cannot fly (non-finite, gains the rate controller refuses) is
+        refused and counted as malformed, the parameter keeping its value (the echo then tells cflib so)."""
         name = entry.full_name
         if entry.read_only:
             self._console(f"PARAM: {name} is read-only; write refused")
@@ -306,7 +342,10 @@ class SimCrazyflie:
             self._console(f"PARAM: stabilizer.controller {value:g} is not modelled by the simulator (it flies "
                           f"the PID controller); write refused")
             return
-        entry.value = value
+        if not math.isfinite(value):
+            self._malformed(f"param write {name} = {value}: not a finite number, refused")
+            return
+        old, entry.value = entry.value, value
         self.stats["param_writes"] += 1
         if name == "kalman.resetEstimation" and value:
             self.kalman.reset()
@@ -314,7 +353,11 @@ class SimCrazyflie:
         elif name == "stabilizer.stop" and value:
             self._emergency_stop("stabilizer.stop")
         elif entry.group == "pid_rate":
-            self._apply_rate_gains()
+            try:
+                self._apply_rate_gains()
+            except InputError as e:
+                entry.value = old
+                self._malformed(f"param write {name} = {value:g} refused: {e}")
         elif name == "hlCommander.groupmask":
             self.commander.hl.group_mask = int(value)
 
@@ -384,27 +427,60 @@ class SimCrazyflie:
     def _rx_loop(self) -> None:
         while not self._stop.is_set():
             try:
-                raw, addr = self._sock.recvfrom(64)
+                raw, addr = self._sock.recvfrom(2048)
             except socket.timeout:
                 continue
-            except OSError:
+            except OSError as e:
+                self._rx_error = f"{type(e).__name__}: {e}"
                 return
-            if not raw:
-                continue
-            if len(raw) == 1:
-                if raw[0] == 0xFF:  # cflib's scan probe: answer the prober, do not adopt it as the client
-                    self._sock.sendto(b"\xff", addr)
-                continue
+            self.stats["datagrams"] += 1
+            try:
+                self._receive(raw, addr)
+            except Exception as e:  # noqa: BLE001  one bad datagram must not end the peer
+                self._malformed(f"{raw[:1].hex()}: {type(e).__name__}: {e}")
+
+    def _malformed(self, reason: str) -> None:
+        self.stats["malformed"] += 1
+        self.last_malformed = reason
+
+    def client_idle(self) -> float:
+        """Seconds since the client last sent anything (inf before the first client); above
+        ``CLIENT_TIMEOUT`` the next sender becomes the client."""
+        return math.inf if self._client is None else time.monotonic() - self._client_seen
+
+    def _accept(self, addr: tuple[str, int]) -> bool:
+        """True if ``addr`` is the client (or becomes it: there was none, or it has been silent too long)."""
+        if addr != self._client:
+            if self.client_idle() < CLIENT_TIMEOUT:
+                self.stats["foreign"] += 1
+                return False
             self._client = addr
-            pkt = crtp.Packet.from_bytes(raw)
-            self.stats["rx"] += 1
-            if self._dropped(self._is_stream(pkt)):
-                self.stats["dropped_in"] += 1
-                continue
-            if self._delay is not None:
-                self._delay.put(lambda pkt=pkt: self._dispatch(pkt))
-            else:
-                self._dispatch(pkt)
+            self.stats["clients"] += 1
+            self._event("client")
+        self._client_seen = time.monotonic()
+        return True
+
+    def _receive(self, raw: bytes, addr: tuple[str, int]) -> None:
+        if not raw:
+            return
+        if len(raw) == 1:
+            if raw[0] == 0xFF:  # cflib's scan probe: answer the prober, do not adopt it as the client
+                self._sock.sendto(b"\xff", addr)
+            return
+        if not self._accept(addr):
+            return
+        if len(raw) > MAX_DATAGRAM:
+            self._malformed(f"{len(raw)}-byte datagram (one CRTP packet is at most {MAX_DATAGRAM})")
+            return
+        pkt = crtp.Packet.from_bytes(raw)
+        self.stats["rx"] += 1
+        if self._dropped(self._is_stream(pkt)):
+            self.stats["dropped_in"] += 1
+            return
+        if self._delay is not None:
+            self._delay.put(lambda pkt=pkt: self._dispatch(pkt))
+        else:
+            self._dispatch(pkt)
 
     @staticmethod
     def _is_stream(pkt: crtp.Packet) -> bool:
@@ -423,8 +499,8 @@ class SimCrazyflie:
             return
         try:
             handler(pkt)
-        except (struct.error, IndexError, KeyError):
-            self.stats["malformed"] += 1
+        except Exception as e:  # noqa: BLE001  malformed input (short, non-finite, unusable): dropped and counted
+            self._malformed(f"port {pkt.port} channel {pkt.channel}: {type(e).__name__}: {e}")
 
     def _on_linkctrl(self, pkt: crtp.Packet) -> None:
         if pkt.channel == 0:  # ping: echo
@@ -541,7 +617,7 @@ class SimCrazyflie:
         return 0
 
     def _on_legacy(self, pkt: crtp.Packet) -> None:
-        roll, pitch, yaw, thrust = struct.unpack("<fffH", pkt.data[:14])
+        roll, pitch, yaw, thrust = crtp.unpack_finite("<fffH", pkt.data[:14])
         self.stats["setpoints"] += 1
         self._supervisor_check()
         was_locked = self.commander.thrust_locked
@@ -572,7 +648,7 @@ class SimCrazyflie:
             self.stats["stops"] += 1
             self._event("stop")
         elif pkt.channel == 0 and kind == crtp.GENERIC_MANUAL:
-            _, roll, pitch, yaw, thrust, rate = struct.unpack("<BfffHB", pkt.data[:16])
+            _, roll, pitch, yaw, thrust, rate = crtp.unpack_finite("<BfffHB", pkt.data[:16])
             self.stats["setpoints"] += 1
             self._supervisor_check()
             self.commander.manual((roll, pitch, yaw), thrust, bool(rate))
@@ -620,7 +696,7 @@ class SimCrazyflie:
 
     def _on_localization(self, pkt: crtp.Packet) -> None:
         if pkt.channel == 1 and pkt.data[0] == crtp.LOC_EXT_POSE:
-            self.last_extpose = struct.unpack("<fffffff", pkt.data[1:29])
+            self.last_extpose = crtp.unpack_finite("<fffffff", pkt.data[1:29])
             self.stats["extpose"] += 1
         elif pkt.channel == 1 and pkt.data[0] == crtp.LOC_EMERGENCY_STOP:
             self._emergency_stop("localization emergency stop")

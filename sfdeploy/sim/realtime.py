@@ -48,6 +48,13 @@ class RealtimeVehicle:
         self._thread: threading.Thread | None = None
         self._snapshot = self._take()
         self.overruns = 0  # steps that started late by more than one period
+        self.error: BaseException | None = None  # what ended the thread, if an exception did
+
+    def death(self) -> str | None:
+        """Why the stepping thread ended by itself (None while it runs, before :meth:`start` and after :meth:`stop`)."""
+        if self._thread is None or self._stop.is_set() or self._thread.is_alive():
+            return None
+        return "the simulator thread died" + (f" ({type(self.error).__name__}: {self.error})" if self.error else "")
 
     def _take(self) -> Snapshot:
         s = self.sim
@@ -69,6 +76,12 @@ class RealtimeVehicle:
             self._thread = None
 
     def _run(self) -> None:
+        try:
+            self._step_forever()
+        except BaseException as e:  # noqa: BLE001  kept for the owner's watchdog to report (death())
+            self.error = e
+
+    def _step_forever(self) -> None:
         dt = self.sim.dt
         off = torch.zeros(1), torch.zeros(1, 3)
         next_t = time.perf_counter()
