@@ -46,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="radio/udp: state from the vehicle's estimate (onboard) or from motion capture (mocap)")
     p.add_argument("--mocap", default=None, metavar="SYSTEM:HOST:BODY",
                    help="with --state-source mocap: e.g. vicon:192.168.1.10:cf1 (needs the mocap extra)")
+    p.add_argument("--mavlink-key", default=None, metavar="PASSPHRASE",
+                   help="mavlink: MAVLink 2 signing with this passphrase (SHA-256 key, as MAVProxy's 'signing setup'): "
+                        "sign everything, drop unsigned or badly signed messages")
     p.add_argument("--geofence", default="-3,-3,-0.2,3,3,2.5", help="xmin,ymin,zmin,xmax,ymax,zmax in m")
     p.add_argument("--max-tilt", type=float, default=70.0, help="attitude limit, deg")
     p.add_argument("--stale-periods", type=int, default=3, help="stop after this many periods without a new state (3)")
@@ -83,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
                           battery_range=None if args.link == "sim" else vehicle.battery_range)
     link = open_link(args.link, vehicle=vehicle, calibration=calibration, effects=effects_from_args(args.effects, vehicle),
                      seed=args.seed, rate_hz=args.rate_hz, on_ground=args.takeoff,
-                     param_sets=tuple(args.param_set.split(",")), state_source=args.state_source, mocap=args.mocap)
+                     param_sets=tuple(args.param_set.split(",")), state_source=args.state_source, mocap=args.mocap,
+                     mavlink_key=args.mavlink_key)
     options = FlyOptions(skip_laps=args.skip_laps, out_dir=Path(args.out), name=args.name, plot=not args.no_plot)
     meta = {"vehicle": vehicle.name, "vehicle_file": str(resolve(args.vehicle)), "controller": controller.name,
             "policy": None if args.controller == "baseline" else str(resolve(args.policy)),

@@ -38,12 +38,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="compile the simulator's control period (slow start, minutes; then far less CPU per step)")
     p.add_argument("--seed", type=int, default=0, help="seed of simulator noise")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    p.add_argument("--mavlink-key", default=None, metavar="PASSPHRASE",
+                   help="MAVLink 2 signing: sign everything and drop unsigned or badly signed messages (the key is "
+                        "the SHA-256 of the passphrase, as MAVProxy's 'signing setup'; give fly the same)")
     p.add_argument("--json", action="store_true", help="print events as JSON lines")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import InputError
+    from ..px4.mavlink_io import signing_key
     from ..px4.sim_peer import Px4SimConfig, Px4SimPeer
 
     if not 1 <= args.port <= 65535:
@@ -57,22 +61,31 @@ def run(args: argparse.Namespace) -> int:
                           odometry=not args.no_odometry)
     sys.setswitchinterval(0.0005)  # let the MAVLink thread in promptly beside the simulator thread
     peer = Px4SimPeer(vehicle, f"udpout:{args.host}:{args.port}", config, effects=effects_from_args(args.effects, vehicle),
-                      seed=args.seed, rate_hz=args.rate_hz, compile=args.compile)
+                      seed=args.seed, rate_hz=args.rate_hz, compile=args.compile,
+                      key=None if args.mavlink_key is None else signing_key(args.mavlink_key))
     if not args.json:
         console.print(f"px4-sim: {vehicle.name} sending to udp {args.host}:{args.port}; COM_OF_LOSS_T "
-                      f"{config.offboard_loss_timeout:g} s -> {config.offboard_loss_action}; Ctrl-C to stop")
+                      f"{config.offboard_loss_timeout:g} s -> {config.offboard_loss_action}; "
+                      f"{'signed (MAVLink 2 signing)' if peer.signed else 'unsigned'}; Ctrl-C to stop")
     peer.start()
     shown, last_status, last_overruns = 0, time.monotonic(), 0
     started = time.monotonic()
+    failure = None
     try:
         while args.duration is None or time.monotonic() - started < args.duration:
             time.sleep(0.05)
+            peer.report_rejections()
             shown = _print_events(peer, shown, args.json)
+            failure = peer.failure()
+            if failure is not None:
+                break
             if not args.json and time.monotonic() - last_status >= 5.0:
                 last_status = time.monotonic()
                 s = peer.status()
+                rejected = "".join(f"  {kind} {n}" for kind, n in sorted(s["rejected"].items()))
                 console.print(f"[dim]t={s['t']:7.2f} s  {s['mode']} {'armed' if s['armed'] else 'disarmed'}  "
-                              f"z={s['position'][2]:.2f} m  setpoints {s['setpoints']}  overruns {s['overruns']}[/]")
+                              f"z={s['position'][2]:.2f} m  setpoints {s['setpoints']}  overruns {s['overruns']}"
+                              f"{rejected}[/]", soft_wrap=True)
                 if s["overruns"] - last_overruns > 25:  # more than 5 % of the steps of the last 5 s
                     console.print("[yellow]warning: the simulator is behind real time on this machine; a lower "
                                   "--rate-hz (e.g. 100) costs less[/]")
@@ -82,6 +95,9 @@ def run(args: argparse.Namespace) -> int:
     finally:
         peer.stop()
         _print_events(peer, shown, args.json)
+    if failure is not None:
+        print(f"error: px4-sim: {failure}; stopped", file=sys.stderr)
+        return 1
     return 0
 
 

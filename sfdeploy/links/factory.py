@@ -14,6 +14,8 @@ def open_link(uri: str, *, vehicle: VehicleModel, calibration: VehicleModel | No
     vehicle: for ``sim`` the vehicle that really flies; for hardware the calibrated model of the vehicle.
     calibration: for ``sim`` the model the link believes when turning N into commands (default: vehicle).
     """
+    if options.get("mavlink_key") is not None and not uri.startswith("mavlink:"):
+        raise InputError(f"--mavlink-key signs MAVLink; --link {uri!r} is not a mavlink: link")
     if uri == "sim":
         from .sim_link import SimLink
 
@@ -25,6 +27,9 @@ def open_link(uri: str, *, vehicle: VehicleModel, calibration: VehicleModel | No
         return CrazyflieLink(uri, calibration or vehicle, **{k: options[k] for k in keys if k in options})
     if uri.startswith("mavlink:"):
         from ..px4.link import Px4Link
+        from ..px4.mavlink_io import signing_key
 
-        return Px4Link(uri.removeprefix("mavlink:"), calibration or vehicle)
+        passphrase = options.get("mavlink_key")
+        return Px4Link(uri.removeprefix("mavlink:"), calibration or vehicle,
+                       key=None if passphrase is None else signing_key(passphrase))
     raise InputError(f"--link {uri!r}: unknown link (use 'sim', radio://..., udp://... or mavlink:udpin:HOST:PORT)")

@@ -15,6 +15,13 @@ MC_YAWRATE_MAX = 200 deg/s), since PX4 does not clip offboard rates.
 Never blocking the loop: a :class:`~sfdeploy.px4.mavlink_io.MavlinkWorker` thread owns the socket;
 read_state() returns the newest converted sample and send() hands the setpoint to that thread.
 
+Who may talk to us: the link binds to the address and the system/component (1/1) of the first
+HEARTBEAT from PX4; afterwards datagrams from any other address are dropped before they are parsed,
+and messages from the bound address with other ids are ignored, both counted (``rejected`` on the
+status line). With a MAVLink 2 signing key (``key``, ``fly --mavlink-key``) everything sent is signed
+and unsigned or badly signed messages are dropped and counted. Listen on 127.0.0.1 or the interface
+that faces the vehicle, not on 0.0.0.0 (README).
+
 Watchdog: PX4 keeps flying the last setpoint for COM_OF_LOSS_T (1 s) after the stream stops, so
 the I/O thread itself switches PX4 to Land when the loop has sent nothing for ``watchdog_timeout``
 (0.3 s). The loop hears about it, about PX4 leaving OFFBOARD or disarming for any reason, and about
@@ -47,7 +54,7 @@ from ..vehicle import VehicleModel
 from .mavlink_io import (AUTOPILOT_COMPID, AUTOPILOT_SYSID, BODY_RATE_TYPE_MASK, MAIN_AUTO, MAIN_OFFBOARD,
                          MODE_LAND, MODE_OFFBOARD, ONBOARD_COMPID, ONBOARD_SYSID, SUB_LAND, CommandSender,
                          MavlinkWorker, log, mavlink, open_connection, px4_mode_name, result_name,
-                         send_onboard_heartbeat)
+                         send_onboard_heartbeat, setup_signing)
 from .thrust import Px4Thrust, px4_thrust_for
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
@@ -87,7 +94,7 @@ class Px4Link(Link):
     extra_columns = ("t_host", "t_vehicle", "vbat", "ax", "ay", "az")
 
     def __init__(self, uri: str, vehicle: VehicleModel, options: Px4LinkOptions | None = None,
-                 thrust: Px4Thrust | None = None):
+                 thrust: Px4Thrust | None = None, key: bytes | None = None):
         if vehicle.platform != "px4":
             raise InputError(f"vehicle {vehicle.name} is not a PX4 vehicle model (rate controller "
                              f"{vehicle.rate_controller.kind}): give --vehicle calibration/air.yaml or a bundle from "
@@ -96,6 +103,9 @@ class Px4Link(Link):
         self.vehicle = vehicle
         self.options = options or Px4LinkOptions()
         self.thrust = thrust or px4_thrust_for(vehicle)
+        self.key = key  # MAVLink 2 signing key (32 bytes), or None: unsigned
+        self._bound: tuple[str, int] | None = None  # PX4's address, from its first HEARTBEAT
+        self.other_ids = 0  # messages from PX4's address carrying other system/component ids (ignored)
         self._lock = threading.Lock()
         self._worker: MavlinkWorker | None = None
         self._commands: CommandSender | None = None
@@ -122,6 +132,11 @@ class Px4Link(Link):
         self.clipped = 0
         self.stop_report: list[str] = []
 
+    @property
+    def bound_address(self) -> tuple[str, int] | None:
+        """PX4's (host, port), fixed by its first HEARTBEAT; None before it."""
+        return self._bound
+
     # -- connect -------------------------------------------------------------
     def connect(self) -> None:
         """:meth:`open`, then stream idle setpoints, OFFBOARD and arm (see the module docstring)."""
@@ -146,13 +161,23 @@ class Px4Link(Link):
     def _open(self) -> None:
         o = self.options
         conn = open_connection(self.uri, ONBOARD_SYSID, ONBOARD_COMPID)
+        if self.key is not None:
+            setup_signing(conn, self.key)
         self._worker = MavlinkWorker(conn, self._on_message, self._on_tick, name="sfdeploy-px4-link")
         self._commands = CommandSender(self._worker, AUTOPILOT_SYSID, AUTOPILOT_COMPID)
         self._phase = "connecting"
         self._worker.start()
-        self._wait(lambda: self._hb is not None, o.connect_timeout,
-                   f"no HEARTBEAT from PX4 on {self.uri} within {o.connect_timeout:g} s (is PX4 or "
-                   "'sfdeploy px4-sim' running and sending to this port?)")
+        try:
+            self._wait(lambda: self._hb is not None, o.connect_timeout,
+                       f"no HEARTBEAT from PX4 on {self.uri} within {o.connect_timeout:g} s (is PX4 or "
+                       "'sfdeploy px4-sim' running and sending to this port?)")
+        except LinkError as e:
+            unsigned = self._worker.rejected["bad_signature"]
+            if not unsigned:
+                raise
+            raise LinkError(f"{e}; {unsigned} messages dropped for a missing or wrong MAVLink 2 signature "
+                            f"({'does PX4 sign with the same --mavlink-key?' if self.key else 'PX4 signs: give --mavlink-key'})"
+                            ) from None
         if self._hb.autopilot != mavlink.MAV_AUTOPILOT_PX4:
             raise LinkError(f"the autopilot on {self.uri} is not PX4 (MAV_AUTOPILOT {self._hb.autopilot})")
         if self._hb.armed:
@@ -234,6 +259,8 @@ class Px4Link(Link):
     def _answer(self, result: int | None) -> str:
         """The last command's result and the STATUSTEXT PX4 sent with it (waited for up to 0.2 s), for messages."""
         answer = result_name(result) if result is not None else "no COMMAND_ACK"
+        if result is None and self.key is None and self._worker.conn.mav.signing.sig_count:
+            answer += " (PX4 signs its messages and ignores unsigned commands: give --mavlink-key)"
         if result != ACCEPTED:
             deadline = time.monotonic() + 0.2
             while not self._recent_text(self._last_command_at) and time.monotonic() < deadline:
@@ -257,10 +284,17 @@ class Px4Link(Link):
         self._worker.tick_now()
 
     def _on_message(self, msg) -> None:
-        self._commands.on_message(msg)
-        if (msg.get_srcSystem(), msg.get_srcComponent()) != (AUTOPILOT_SYSID, AUTOPILOT_COMPID):
-            return
         kind = msg.get_type()
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != (AUTOPILOT_SYSID, AUTOPILOT_COMPID):
+            self.other_ids += 1
+            return
+        if self._bound is None:  # nothing counts before PX4's first heartbeat names its address
+            if kind != "HEARTBEAT":
+                return
+            self._bound = self._worker.source
+            self._worker.accept_only(self._bound)
+            log.info("PX4 link bound to %s, system %d component %d", self._bound, AUTOPILOT_SYSID, AUTOPILOT_COMPID)
+        self._commands.on_message(msg)
         if kind == "HEARTBEAT":
             self._on_heartbeat(msg)
         elif kind == "ODOMETRY" and self._source == "ODOMETRY":
@@ -461,6 +495,9 @@ class Px4Link(Link):
         hz = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else 0.0
         out: dict = {"state_hz": hz, "mode": px4_mode_name(hb.custom_mode) if hb else "-",
                      "armed": "yes" if hb and hb.armed else "no", "clipped": self.clipped}
+        rejected = self._worker.rejected_text() if self._worker is not None else ""
+        if rejected or self.other_ids:
+            out["rejected"] = ", ".join(x for x in (rejected, f"other_ids {self.other_ids}" if self.other_ids else "") if x)
         if sample is not None:
             out["state_age_ms"] = (time.time() - sample.t_host) * 1e3
         if self._vbat is not None:
@@ -468,7 +505,9 @@ class Px4Link(Link):
         return out
 
     def describe(self) -> dict:
+        bound = None if self._bound is None else f"{self._bound[0]}:{self._bound[1]}"
         return {"name": self.name, "uri": self.uri, "vehicle": self.vehicle.name, "state_source": self._source,
+                "px4_address": bound, "signed": self.key is not None,
                 "thrust": self.thrust.to_dict(), "px4_params": dict(self._params),
                 "watchdog_timeout": self.options.watchdog_timeout,
                 "offboard_stream_time": self.options.offboard_stream_time,

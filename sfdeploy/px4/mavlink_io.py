@@ -5,12 +5,21 @@ sets ``MAVLINK20=1`` before importing it, and every MAVLink user in sfdeploy imp
 Connection objects are not thread-safe, so each connection is owned by one :class:`MavlinkWorker`
 thread: it alone reads and writes the socket; other threads hand it work with :meth:`MavlinkWorker.call`
 (which wakes it at once through a pipe), so nothing outside it ever waits on the network.
+
+Hostile or broken input never ends that thread: a datagram that does not parse (bad CRC, bad prefix,
+a missing or wrong MAVLink 2 signature when a key is set), a message whose handler fails on it, or a
+datagram from an address other than the one the owner bound to (:meth:`MavlinkWorker.accept_only`)
+is dropped and counted in :attr:`MavlinkWorker.rejected` with the last reason. Signing uses pymavlink's
+own (:func:`setup_signing`: a 32-byte key, SHA-256 of a passphrase as MAVProxy's ``signing setup`` makes it).
 """
 
 from __future__ import annotations
 
 import collections
+import errno
+import hashlib
 import logging
+import math
 import os
 import select
 import threading
@@ -21,7 +30,7 @@ os.environ.setdefault("MAVLINK20", "1")
 os.environ.setdefault("MAVLINK_DIALECT", "common")
 from pymavlink import mavutil  # noqa: E402  (after the environment is set)
 
-from ..errors import LinkError  # noqa: E402
+from ..errors import InputError, LinkError  # noqa: E402
 
 mavlink = mavutil.mavlink
 log = logging.getLogger("sfdeploy.px4")
@@ -75,6 +84,25 @@ def open_connection(uri: str, source_system: int, source_component: int) -> mavu
         raise LinkError(f"MAVLink address {uri!r}: {e}") from None
 
 
+def signing_key(passphrase: str) -> bytes:
+    """The 32-byte MAVLink 2 signing key of a ``--mavlink-key`` passphrase: its SHA-256, as MAVProxy's
+    ``signing setup PASSPHRASE`` makes it (so the same passphrase signs for both)."""
+    if not passphrase:
+        raise InputError("--mavlink-key: empty passphrase")
+    return hashlib.sha256(passphrase.encode()).digest()
+
+
+def setup_signing(conn: mavutil.mavfile, key: bytes) -> None:
+    """Sign what ``conn`` sends and accept only messages signed with ``key`` (pymavlink's MAVLink 2 signing;
+    the timestamp starts at the wall clock, as pymavlink does, so that a restarted peer is accepted)."""
+    conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
+
+
+def finite(*values: float) -> bool:
+    """True if every value is a finite number (MAVLink floats may be NaN or infinite on the wire)."""
+    return all(math.isfinite(v) for v in values)
+
+
 def bound_port(conn: mavutil.mavfile) -> int | None:
     """The local UDP port of a connection (useful with port 0), or None."""
     sock = getattr(conn, "port", None)
@@ -88,9 +116,12 @@ class MavlinkWorker:
     """The one thread that touches a MAVLink connection.
 
     It waits on the socket and a wake-up pipe; whenever either fires it runs the queued calls
-    (``fn(conn)``), parses every pending message into ``on_message(msg)``, and calls ``on_tick(now)``
-    when due; ``on_tick`` returns the monotonic time of its next call. An exception in a callback ends
-    the thread and is kept in :attr:`error` for the owner to report.
+    (``fn(conn)``), parses every pending message into ``on_message(msg)`` (:attr:`source` is then the
+    address its datagram came from), and calls ``on_tick(now)`` when due; ``on_tick`` returns the
+    monotonic time of its next call. Input that cannot be used is counted in :attr:`rejected` (kinds:
+    ``bad_data``, ``bad_signature``, ``foreign_address``, ``handler``, and whatever the owner passes to
+    :meth:`reject`), the last reason in :attr:`last_rejected`. An exception in a queued call or in
+    ``on_tick`` ends the thread and is kept in :attr:`error` for the owner to report (:meth:`death`).
     """
 
     def __init__(self, conn: mavutil.mavfile, on_message: Callable[[object], None],
@@ -99,6 +130,10 @@ class MavlinkWorker:
         self.on_message = on_message
         self.on_tick = on_tick
         self.error: BaseException | None = None
+        self.rejected: collections.Counter = collections.Counter()
+        self.last_rejected = ""
+        self.source: tuple[str, int] | None = None  # address of the datagram being handled (UDP)
+        self._accept_from: tuple[str, int] | None = None
         self._calls: collections.deque = collections.deque()
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -113,6 +148,27 @@ class MavlinkWorker:
     @property
     def alive(self) -> bool:
         return self._thread.is_alive()
+
+    def death(self) -> str | None:
+        """Why the thread ended by itself (None while it runs, before :meth:`start` and after :meth:`stop`)."""
+        if self._stop.is_set() or not self._thread.ident or self._thread.is_alive():
+            return None
+        return "the MAVLink thread died" + (f" ({type(self.error).__name__}: {self.error})" if self.error else "")
+
+    def accept_only(self, address: tuple[str, int] | None) -> None:
+        """From now on take datagrams only from ``address`` (others are dropped and counted); send only to it."""
+        self._accept_from = address
+        if address is not None and getattr(self.conn, "udp_server", False):
+            self.conn.clients = {address}
+
+    def reject(self, kind: str, reason: str) -> None:
+        """Count one piece of input dropped as ``kind`` (the worker's own kinds, or an owner's)."""
+        self.rejected[kind] += 1
+        self.last_rejected = reason
+
+    def rejected_text(self) -> str:
+        """The rejection counts as ``kind N, kind N`` (empty if nothing was rejected)."""
+        return ", ".join(f"{k} {n}" for k, n in sorted(self.rejected.items()))
 
     def call(self, fn: Callable[[mavutil.mavfile], None]) -> None:
         """Run ``fn(conn)`` on the I/O thread as soon as possible (never blocks the caller)."""
@@ -165,9 +221,8 @@ class MavlinkWorker:
                     except BlockingIOError:
                         pass
                 self._run_calls()
-                while (msg := self.conn.recv_msg()) is not None:
-                    if msg.get_type() != "BAD_DATA":
-                        self.on_message(msg)
+                for msg in self._receive():
+                    self._handle(msg)
                 now = time.monotonic()
                 if self.on_tick is not None and (now >= next_tick or self._tick_now):
                     self._tick_now = False
@@ -177,6 +232,53 @@ class MavlinkWorker:
             if not self._stop.is_set():
                 self.error = e
                 log.error("MAVLink I/O thread failed: %s: %s", type(e).__name__, e)
+
+    def _handle(self, msg) -> None:
+        if msg.get_type() == "BAD_DATA":
+            reason = str(getattr(msg, "reason", "bad data"))
+            self.reject("bad_signature" if "signature" in reason else "bad_data", reason)
+            return
+        try:
+            self.on_message(msg)
+        except Exception as e:  # noqa: BLE001  a message its handler cannot take is dropped, not fatal
+            self.reject("handler", f"{msg.get_type()}: {type(e).__name__}: {e}")
+
+    def _receive(self):
+        """The messages received now. UDP is read one datagram at a time so that each message is known to
+        come from :attr:`source`, datagrams from anyone but :meth:`accept_only`'s address never parse, and
+        no datagram's bytes run into the next one's."""
+        conn = self.conn
+        if not isinstance(conn, mavutil.mavudp):
+            while (msg := conn.recv_msg()) is not None:
+                yield msg
+            return
+        while True:
+            try:
+                data, address = conn.port.recvfrom(mavutil.UDP_MAX_PACKET_LEN)
+            except OSError as e:
+                if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                    return
+                raise
+            if self._accept_from is not None and address != self._accept_from:
+                self.reject("foreign_address", f"datagram from {address[0]}:{address[1]}")
+                continue
+            if conn.udp_server and self._accept_from is None:  # as pymavlink's udpin: answer every sender
+                conn.clients.add(address)
+                conn.clients_last_alive[address] = time.time()
+            self.source = address
+            for msg in conn.mav.parse_buffer(data) or ():
+                conn.post_message(msg)
+                yield msg
+            self._discard_partial_frame()
+
+    def _discard_partial_frame(self) -> None:
+        """A frame never spans UDP datagrams: the start of one left at the end of a datagram is dropped (and
+        counted) instead of swallowing the next datagram's messages into a bogus frame."""
+        mav = self.conn.mav
+        left = mav.buf_len()
+        if left:
+            self.reject("bad_data", f"{left} bytes of an incomplete frame at the end of a datagram")
+            mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
 
 
 class CommandSender:

@@ -19,6 +19,11 @@ as system 1, component 1, and answers whoever talks back. What it models (refere
   baseline with PX4's minimum thrust MPC_THR_MIN 0.12; a land detector (on the ground, slower than
   0.3 m/s, thrust at its minimum or below 70 % of hover, for 0.3 s) and the auto-disarms COM_DISARM_LAND (2 s after landing) and COM_DISARM_PRFLT (10 s armed without take-off).
 On a real vehicle t = 0 keeps the motors at idle; here it gives zero thrust.
+
+Input it cannot use never stops it: undecodable datagrams, commands with a non-finite parameter it
+needs (DENIED), non-finite setpoints, and with a signing key (``key``) every unsigned or badly
+signed message are dropped and counted (``worker.rejected``, reported once per kind as an event).
+:meth:`Px4SimPeer.failure` says if its MAVLink or simulator thread died (``px4-sim`` then exits 1).
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ from ..vehicle.commands import collective_thrust_to_command
 from ..vehicle.thrust_map import px4_thrust_curve, px4_thrust_curve_inverse
 from .mavlink_io import (AUTOPILOT_COMPID, AUTOPILOT_SYSID, BODY_RATE_TYPE_MASK, FORCE_ARM_DISARM, MAIN_AUTO,
                          MAIN_OFFBOARD, MODE_HOLD, MODE_LAND, MODE_OFFBOARD, SUB_LAND, SUB_LOITER, MavlinkWorker,
-                         mavlink, mavutil, open_connection, px4_mode_name, result_name)
+                         finite, mavlink, mavutil, open_connection, px4_mode_name, result_name, setup_signing)
 from .thrust import px4_thrust_for
 
 OFFBOARD_LOSS_ACTIONS = {"land": (MODE_LAND, 4), "hold": (MODE_HOLD, 5)}  # mode, COM_OBL_RC_ACT value
@@ -115,7 +120,8 @@ class Px4SimPeer:
     """The simulated PX4 (``start`` / ``stop``); ``events`` records what happened as (s since start, text)."""
 
     def __init__(self, vehicle: VehicleModel, uri: str = "udpout:127.0.0.1:14540", config: Px4SimConfig | None = None,
-                 effects: dict | None = None, seed: int = 0, rate_hz: float | None = None, compile: bool = False):
+                 effects: dict | None = None, seed: int = 0, rate_hz: float | None = None, compile: bool = False,
+                 key: bytes | None = None):
         self.vehicle = vehicle
         self.config = config or Px4SimConfig()
         self.uri = uri
@@ -133,6 +139,10 @@ class Px4SimPeer:
         self._peers: set[tuple[int, int]] = set()
         self.events: list[tuple[float, str]] = []
         self.conn = open_connection(uri, AUTOPILOT_SYSID, AUTOPILOT_COMPID)
+        if key is not None:
+            setup_signing(self.conn, key)
+        self.signed = key is not None
+        self._rejected_seen: set[str] = set()
         self.worker = MavlinkWorker(self.conn, self._on_message, self._on_tick, name="px4-sim-mavlink")
         self.realtime = RealtimeVehicle(self.sim, self._command, on_step=self._on_step)
 
@@ -145,6 +155,17 @@ class Px4SimPeer:
     def stop(self) -> None:
         self.realtime.stop()
         self.worker.stop()
+        self._event(f"px4-sim stopped; input dropped: {self.worker.rejected_text() or 'none'}")
+
+    def failure(self) -> str | None:
+        """Why the MAVLink or the simulator thread ended by itself, or None while both run."""
+        return self.worker.death() or self.realtime.death()
+
+    def report_rejections(self) -> None:
+        """An event the first time each kind of input is rejected (the counts are in :meth:`status`)."""
+        for kind in set(self.worker.rejected) - self._rejected_seen:
+            self._rejected_seen.add(kind)
+            self._event(f"dropped {kind}: {self.worker.last_rejected} (counted from now on)")
 
     def params(self) -> dict[str, float]:
         """The PX4 parameters it answers PARAM_REQUEST_READ with."""
@@ -159,7 +180,8 @@ class Px4SimPeer:
         with self._lock:
             c = self._c
             return {"mode": px4_mode_name(c.mode), "armed": c.armed, "landed": c.landed, "t": snap.t,
-                    "position": snap.state.p[0].tolist(), "setpoints": c.setpoints, "overruns": self.realtime.overruns}
+                    "position": snap.state.p[0].tolist(), "setpoints": c.setpoints, "overruns": self.realtime.overruns,
+                    "rejected": dict(self.worker.rejected)}
 
     def _event(self, text: str, severity: int | None = None) -> None:
         self.events.append((round(time.monotonic() - self._boot, 3), text))
@@ -296,8 +318,9 @@ class Px4SimPeer:
             self._event(f"ignored SET_ATTITUDE_TARGET type_mask {mask} (px4-sim flies body rates, mask 128)")
             return
         rates = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
-        if not all(math.isfinite(x) for x in (*rates, msg.thrust)):
-            return  # PX4 drops non-finite setpoints
+        if not finite(*rates, msg.thrust):  # PX4 drops non-finite setpoints
+            self.worker.reject("non_finite", f"SET_ATTITUDE_TARGET rates {rates} thrust {msg.thrust}")
+            return
         flu = tuple(frd_to_flu(torch.tensor(rates, dtype=torch.float64)).tolist())
         now = time.monotonic()
         with self._lock:
@@ -317,6 +340,9 @@ class Px4SimPeer:
         now = time.monotonic()
         snap = self.realtime.snapshot()
         cmd, p = msg.command, (msg.param1, msg.param2, msg.param3)
+        if cmd != mavlink.MAV_CMD_NAV_LAND and not finite(*p):  # the parameters every other command reads
+            self.worker.reject("non_finite", f"COMMAND_LONG {cmd} parameters {p}: DENIED")
+            return mavlink.MAV_RESULT_DENIED
         with self._lock:
             c = self._c
             if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
