@@ -303,3 +303,17 @@ class _CommandSpoofers:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(2.0)
+
+
+def test_a_dead_mavlink_thread_ends_px4_sim_with_one_line_and_exit_1(monkeypatch, capsys):
+    from sfdeploy.cli.main import main
+
+    def broken(self, now):
+        raise ZeroDivisionError("division by zero")
+
+    monkeypatch.setattr(Px4SimPeer, "_on_tick", broken)
+    t0 = time.monotonic()
+    code = main(["px4-sim", "--port", str(free_udp_port()), "--duration", "20", "--json"])
+    err = capsys.readouterr().err
+    assert code == 1 and time.monotonic() - t0 < 5.0
+    assert err == "error: px4-sim: the MAVLink thread died (ZeroDivisionError: division by zero); stopped\n"

@@ -228,10 +228,9 @@ class MavlinkWorker:
                     self._tick_now = False
                     next_tick = self.on_tick(now)
             self._run_calls()  # last words (a land or disarm command queued while stopping)
-        except BaseException as e:  # noqa: BLE001  the owner reports it
+        except BaseException as e:  # noqa: BLE001  the owner reports it (death(), or Px4Link's LinkError)
             if not self._stop.is_set():
                 self.error = e
-                log.error("MAVLink I/O thread failed: %s: %s", type(e).__name__, e)
 
     def _handle(self, msg) -> None:
         if msg.get_type() == "BAD_DATA":
