@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 import pytest
-from px4_helpers import AIR, Px4SimProcess, export_air_bundle, free_udp_port
+from px4_helpers import AIR, Px4SimProcess, free_udp_port
 
 from sfdeploy.control import PolicyController
 from sfdeploy.errors import LinkError
@@ -39,11 +39,6 @@ _ENCODER = mavlink.MAVLink(None, srcSystem=1, srcComponent=ONBOARD_COMPID)
 @pytest.fixture(scope="module")
 def air():
     return load_vehicle(AIR)
-
-
-@pytest.fixture(scope="module")
-def bundle(tmp_path_factory):
-    return export_air_bundle(tmp_path_factory.mktemp("px4") / "air_bundle")
 
 
 def _packed(msg) -> bytes:
@@ -210,7 +205,7 @@ def _fly(link: Px4Link, bundle, tmp_path, name: str):
                FlyOptions(out_dir=tmp_path, name=name, plot=False, **SHORT_PLAN), SafetyConfig(stale_periods=10), {})
 
 
-def test_fuzzed_px4_sim_still_flies_a_lap_and_forged_odometry_is_dropped(air, bundle, tmp_path):
+def test_fuzzed_px4_sim_still_flies_a_lap_and_forged_odometry_is_dropped(air, air_bundle, tmp_path):
     port = free_udp_port()
     sim = Px4SimProcess(port, "--rate-hz", "100")
     try:
@@ -227,7 +222,7 @@ def test_fuzzed_px4_sim_still_flies_a_lap_and_forged_odometry_is_dropped(air, bu
         link = Px4Link(f"udpin:127.0.0.1:{port}", air)
         forger = _ForgedOdometry(link, port)
         try:
-            s = _fly(link, bundle, tmp_path, "fuzzed")
+            s = _fly(link, air_bundle, tmp_path, "fuzzed")
         finally:
             forger.stop()
     finally:
@@ -248,7 +243,7 @@ def test_fuzzed_px4_sim_still_flies_a_lap_and_forged_odometry_is_dropped(air, bu
     assert s.result.stats.summary()["period_p50_ms"] == pytest.approx(10.0, abs=1.0)
 
 
-def test_signed_flight_ignores_unsigned_and_wrongly_signed_commands(air, bundle, tmp_path):
+def test_signed_flight_ignores_unsigned_and_wrongly_signed_commands(air, air_bundle, tmp_path):
     port = free_udp_port()
     sim = Px4SimProcess(port, "--rate-hz", "100", "--mavlink-key", KEY)
     try:
@@ -258,7 +253,7 @@ def test_signed_flight_ignores_unsigned_and_wrongly_signed_commands(air, bundle,
         link = Px4Link(f"udpin:127.0.0.1:{port}", air, key=signing_key(KEY))
         spoofers = _CommandSpoofers(link)
         try:
-            s = _fly(link, bundle, tmp_path, "signed")
+            s = _fly(link, air_bundle, tmp_path, "signed")
         finally:
             spoofers.stop()
     finally:
