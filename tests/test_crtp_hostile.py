@@ -2,8 +2,8 @@
 20,000 fuzzed ones, a second sender during a flight, and a worker thread that dies anyway.
 
 The fuzzed traffic is random bytes plus crafted malformed packets (too long, too short, non-finite
-setpoints, NaN parameter writes). Well-formed commands that would really move or stop the vehicle
-(setpoints, emergency stops, parameter writes) are left out of the random part: they are not
+setpoints and high-level commands, NaN parameter writes). Well-formed commands that would really move or
+stop the vehicle (setpoints, high-level commands, emergency stops, parameter writes) are left out of the random part: they are not
 malformed, and the lap flown afterwards needs the vehicle on the ground, unlocked only by its client.
 """
 
@@ -48,6 +48,9 @@ def _crafted(vehicle) -> list[bytes]:
         bytes((h(crtp.PARAM, 1),)) + b"\x01",  # a read without its 16-bit id
         bytes((h(crtp.LOGGING, 0), crtp.TOC_ITEM_V2)),  # a TOC item request without its id
         bytes((h(crtp.LINKCTRL, 0),)) + b"y" * 60,  # far too long
+        bytes((h(crtp.COMMANDER_GENERIC, 0), 7)) + struct.pack("<ffff", 0.0, nan, 1.0, 0.0),  # position setpoint
+        bytes((h(crtp.SETPOINT_HL, 0), 4)) + struct.pack("<BBfffff", 0, 0, 0.0, 0.0, nan, 0.0, 2.0),  # go_to
+        bytes((h(crtp.SETPOINT_HL, 0), 7)) + struct.pack("<Bff?f", 0, 1.0, 0.0, True, math.inf),  # takeoff
     ]
 
 
@@ -57,7 +60,7 @@ def _actuates(raw: bytes, n_params: int) -> bool:
         return False
     port, channel = crtp.parse_header(raw[0])
     data = raw[1:]
-    if port in (crtp.COMMANDER, crtp.COMMANDER_GENERIC):
+    if port in (crtp.COMMANDER, crtp.COMMANDER_GENERIC, crtp.SETPOINT_HL):
         return True
     if port in (crtp.LOCALIZATION, crtp.SUPERVISOR) and channel == 1:
         return True

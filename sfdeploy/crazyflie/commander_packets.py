@@ -19,7 +19,6 @@ A type the simulated firmware does not fly raises :class:`Unsupported` with the 
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Callable
 
 from ..sim.firmware_setpoint import Mode, Setpoint
