@@ -64,9 +64,10 @@ def peer(vehicle):
     p.stop()
 
 
-def _near(track: Track, point, tol: float) -> float:
+def _near(track: Track, point, tol: float, peer: PeerProcess) -> float:
     off = math.dist(track.position(), point)
-    assert off < tol, f"at {track.position()} instead of {point}"
+    assert off < tol, (f"at {track.position()} instead of {point} (peer real-time factor "
+                       f"x{peer.report().realtime_factor:.2f}: below ~0.95 the host was too busy)")
     return off
 
 
@@ -76,16 +77,16 @@ def test_motion_commander_square_ends_at_the_commanded_points(peer, tmp_path):
         track = Track(scf.cf)
         mc = MotionCommander(scf, default_height=0.3)
         mc.take_off(velocity=0.5)
-        time.sleep(1.0)
-        offsets.append(_near(track, (0.0, 0.0, 0.3), 0.05))
+        time.sleep(1.5)  # thrustBase (36000) is below this vehicle's hover thrust: the z integrators catch up
+        offsets.append(_near(track, (0.0, 0.0, 0.3), 0.05, peer))
         for move, point in ((mc.forward, (0.3, 0.0, 0.3)), (mc.left, (0.3, 0.3, 0.3)), (mc.back, (0.0, 0.3, 0.3)),
                             (mc.right, (0.0, 0.0, 0.3))):
             move(0.3, velocity=0.5)
-            time.sleep(1.0)
-            offsets.append(_near(track, point, 0.05))
+            time.sleep(0.8)
+            offsets.append(_near(track, point, 0.05, peer))
         mc.land(velocity=0.5)
         time.sleep(0.3)
-        offsets.append(_near(track, (0.0, 0.0, 0.0), 0.05))
+        offsets.append(_near(track, (0.0, 0.0, 0.0), 0.05, peer))
     report = peer.stop()
     print("offsets from the commanded points (m):", " ".join(f"{o:.3f}" for o in offsets),
           f"real time x{report.realtime_factor:.2f}")
@@ -123,22 +124,22 @@ def test_high_level_commander_flies_go_to_and_an_uploaded_figure_eight(peer, tmp
         commander = cf.high_level_commander
         commander.takeoff(0.5, 1.5)
         time.sleep(2.0)
-        _near(track, (0.0, 0.0, 0.5), 0.05)
+        _near(track, (0.0, 0.0, 0.5), 0.05, peer)
         commander.go_to(0.3, 0.2, 0.5, 0.0, 1.2)
         time.sleep(1.6)
-        _near(track, (0.3, 0.2, 0.5), 0.05)
+        _near(track, (0.3, 0.2, 0.5), 0.05, peer)
         commander.go_to(-0.3, -0.2, 0.0, 0.0, 1.2, relative=True)
         time.sleep(1.6)
-        _near(track, (0.0, 0.0, 0.5), 0.05)
+        _near(track, (0.0, 0.0, 0.5), 0.05, peer)
         t0 = time.monotonic()
         commander.start_trajectory(1, 1.0, relative_position=True)
         time.sleep(FIGURE8_PERIOD)
         errors = track.errors(t0 + 0.1, time.monotonic())
-        time.sleep(1.0)
-        _near(track, (0.0, 0.0, 0.5), 0.05)  # the end of the figure eight, held
+        time.sleep(0.6)
+        _near(track, (0.0, 0.0, 0.5), 0.05, peer)  # the end of the figure eight, held
         commander.land(0.0, 1.5)
         time.sleep(1.8)
-        _near(track, (0.0, 0.0, 0.0), 0.05)
+        _near(track, (0.0, 0.0, 0.0), 0.05, peer)
         commander.stop()
     report = peer.stop()
     rms = math.sqrt(sum(e * e for e in errors) / len(errors))
