@@ -1,9 +1,11 @@
 """docs/tutorial.md runs as written: every ```bash block is a command, the ```text block after it its output.
 
 The commands run in order in an empty folder (as the page says), in-process through
-``sfdeploy.cli.main.main``; each must succeed and print exactly what the page shows (after
-replacing the folder's absolute path, word by word). Regenerate the page's outputs and figures with
-``python tests/test_tutorial.py --write`` after changing a command or the code behind it.
+``sfdeploy.cli.main.main``; each must succeed and print what the page shows (after replacing the
+folder's absolute path): the words, the rankings and the counts exactly, the numbers within the
+tolerances of ``RULES`` (tests/printed.py), since no two CPUs or BLAS builds print the same last
+digits of a fit. Regenerate the page's outputs and figures with ``python tests/test_tutorial.py
+--write`` after changing a command or the code behind it.
 """
 
 from __future__ import annotations
@@ -18,11 +20,23 @@ import sys
 import tempfile
 from pathlib import Path
 
+from printed import Rules, Tolerance, differences
+
 REPO = Path(__file__).resolve().parents[1]
 PAGE = REPO / "docs" / "tutorial.md"
 BLOCK = re.compile(r"```bash\n(?P<cmd>.*?)\n```\n\n```text\n(?P<out>.*?)```", re.S)
 FIGURES = {"flights/tutorial/path.png": "docs/img/tutorial_fly_path.png"}  # figures written outside docs/img
 WIDTH = "120"
+RULES = Rules(
+    numbers=Tolerance(rel=0.02),  # fitted values, their uncertainties, RMS errors: 2 % beyond the printed rounding
+    columns={
+        "p": Tolerance(abs=1e-3),  # p-values: near 0 only the verdict matters (column sig., compared exactly)
+        "ΔBIC": Tolerance(rel=0.02, abs=1.0),
+        "cut": Tolerance(abs=1.0), "explained": Tolerance(abs=1.0), "change": Tolerance(abs=1.0),  # percent points
+        "MED (m)": Tolerance(abs=1e-3), "max error (m)": Tolerance(abs=5e-3),  # metres, of one simulated flight
+    },
+    names=frozenset({"#", "effect", "sig.", "axis", "unit", "residual"}),
+)
 
 
 def commands(text: str) -> list[tuple[str, str]]:
@@ -69,9 +83,10 @@ def test_tutorial_commands_run_and_print_what_the_page_shows(tmp_path):
     for cmd, shown in steps:
         code, out = run(cmd, tmp_path)
         assert code == 0, f"{cmd}\n{out}"
-        # compared word by word: where rich wraps a line depends on the length of the folder's path
-        assert out.split() == shown.split(), (f"docs/tutorial.md is out of date for `{cmd}`: regenerate it with "
-                              f"`python tests/test_tutorial.py --write`\n--- page\n{shown}--- now\n{out}")
+        problems = differences(shown, out, RULES)
+        assert not problems, (f"docs/tutorial.md is out of date for `{cmd}`: regenerate it with "
+                              f"`python tests/test_tutorial.py --write`\n" + "\n".join(problems[:20])
+                              + f"\n--- page\n{shown}--- now\n{out}")
     figures = re.findall(r"\]\((img/[^)]+\.png)\)", PAGE.read_text())
     assert figures and all((REPO / "docs" / f).is_file() for f in figures)
 

@@ -385,8 +385,9 @@ def fit_terms(problem: Problem, terms: list[Term], name: str | None = None, n_te
     p_value = float(special.fdtrc(p, dof, f_stat))  # F-distribution survival function
     d_aic = n * np.log(max(rss1, 1e-300) / max(rss0, 1e-300)) + 2 * p
     d_bic = n * np.log(max(rss1, 1e-300) / max(rss0, 1e-300)) + p * np.log(n)
-    # uncertainty: covariance of u from the Jacobian at the solution, propagated to the reported values
-    J = sol.jac
+    # uncertainty: covariance of u from the Jacobian at the reported solution (not the solver's own,
+    # which zeroes the column of a variable on an active bound on some CPUs and not on others)
+    J = _jacobian(residual, u, tr, upper, 1e-4 * np.maximum(1.0, np.abs(u)))
     cov_u = np.linalg.pinv(J.T @ J) * rss1 / dof
     values = _reported(fitted, free, u, cov_u)
     val_before = float((r_before[va] ** 2).sum())
@@ -432,15 +433,23 @@ def _gauss_newton_step(residual: Callable, u: np.ndarray, idx: np.ndarray, lower
     """One unconstrained Gauss-Newton step from u (exact for a term linear in its parameters), then
     kept strictly inside the bounds, where the bounded solver starts best."""
     r0 = residual(u, idx)
+    delta = np.linalg.lstsq(_jacobian(residual, u, idx, upper, np.full(u.size, h)), -r0, rcond=None)[0]
+    margin = 1e-6 * (upper - lower)
+    return np.clip(u + delta, lower + margin, upper - margin)
+
+
+def _jacobian(residual: Callable, u: np.ndarray, idx: np.ndarray, upper: np.ndarray,
+              h: np.ndarray) -> np.ndarray:
+    """Forward-difference Jacobian of ``residual(u, idx)`` with steps ``h`` (in u), stepping down for a
+    variable that a step up would take past its upper bound (so a variable on a bound is probed inside)."""
+    r0 = residual(u, idx)
     J = np.empty((r0.size, u.size))
     for j in range(u.size):
-        step = h if u[j] + h <= upper[j] else -h
+        step = h[j] if u[j] + h[j] <= upper[j] else -h[j]
         du = np.zeros_like(u)
         du[j] = step
         J[:, j] = (residual(u + du, idx) - r0) / step
-    delta = np.linalg.lstsq(J, -r0, rcond=None)[0]
-    margin = 1e-6 * (upper - lower)
-    return np.clip(u + delta, lower + margin, upper - margin)
+    return J
 
 
 def _reported(fitted: list[Term], free: list[Term], u: np.ndarray, cov_u: np.ndarray) -> dict:
