@@ -79,11 +79,17 @@ def items(text: str) -> list[Item]:
 
 @dataclass
 class Table:
-    """A rich table: its header cells and its rows of cells (each cell's text with spaces dropped)."""
+    """A rich table: its header and its rows of cells (each cell's text with spaces dropped, as a header
+    may wrap too)."""
 
     title: str
     header: list[str]
     rows: list[list[str]] = field(default_factory=list)
+
+
+def _key(text: str) -> str:
+    """Text with its spaces dropped (a cell however rich wrapped it; a column name in Rules)."""
+    return "".join(text.split())
 
 
 def _cells(line: str, edges: list[int]) -> list[str]:
@@ -114,11 +120,11 @@ def parse(text: str) -> list[str | Table]:
         while i < len(lines) and lines[i][indent:indent + 1] in ("┃", "│"):
             cells = _cells(lines[i], edges)
             if lines[i][indent] == "┃":
-                table.header = [" ".join(f"{h} {c.strip()}".split()) for h, c in zip(table.header, cells)]
+                table.header = [h + _key(c) for h, c in zip(table.header, cells)]
             elif cells[0].strip() or not table.rows:
-                table.rows.append(["".join(c.split()) for c in cells])
+                table.rows.append([_key(c) for c in cells])
             else:  # a wrapped cell goes on: the first column is empty
-                table.rows[-1] = [r + "".join(c.split()) for r, c in zip(table.rows[-1], cells)]
+                table.rows[-1] = [r + _key(c) for r, c in zip(table.rows[-1], cells)]
             i += 1
             while i < len(lines) and lines[i].lstrip()[:1] in ("┡", "└"):
                 i += 1
@@ -165,10 +171,12 @@ def _compare_row(header: list[str], row_a: list[str], row_b: list[str], rules: R
     # a row of rounding noise on both sides: what was found in it (its regime, a fit to it, on which
     # channel, the fit's p-value) is noise too; it is compared by name and verdict
     noise = bool(floored) and all(v < f for c, f in floored for v in _magnitudes(c))
+    names = {_key(n) for n in rules.names}
+    columns = {_key(n): t for n, t in rules.columns.items()}
     for column, a, b, fa, fb in zip(header, cells_a, cells_b, floors_a, floors_b):
-        if noise and column not in rules.names:
+        if noise and column not in names:
             continue
-        tol = rules.columns.get(column, rules.numbers)
+        tol = columns.get(column, rules.numbers)
         floor = max(fa or 0.0, fb or 0.0)
         _compare_items(a, b, Tolerance(rel=tol.rel, abs=max(tol.abs, floor)), f"{where} column {column!r}", False,
                        problems)

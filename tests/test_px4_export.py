@@ -1,6 +1,7 @@
 """``sfdeploy export --platform air``: the companion-computer bundle, its check, and ``fly`` taking its vehicle."""
 
 import json
+import re
 
 import pytest
 import torch
@@ -38,7 +39,9 @@ def test_bundle_contents(bundle):
     air = load_vehicle(AIR)
     assert load_vehicle(bundle / "vehicle.yaml").to_dict() == air.to_dict()
     assert load_bundle_thrust(bundle) == px4_thrust_for(air)
-    assert "THR_MDL_FAC = 0.6786, MPC_THR_HOVER = 0.1544" in (bundle / "px4_thrust.yaml").read_text()
+    shown = dict(re.findall(r"(THR_MDL_FAC|MPC_THR_HOVER) = ([-+.e\d]+)", (bundle / "px4_thrust.yaml").read_text()))
+    assert {k: float(v) for k, v in shown.items()} == pytest.approx({"THR_MDL_FAC": 0.6786, "MPC_THR_HOVER": 0.1544},
+                                                                    abs=1e-4)  # the parameters to set, as numbers
     meta, released = load_policy(bundle).metadata, load_policy(DEFAULT_POLICY).metadata
     assert meta.vehicle.name == "air_px4_250" and meta.provenance["retargeted"]["from_vehicle"] == released.vehicle.name
     assert meta.action.thrust_full_scale == pytest.approx(released.action.thrust_full_scale * 1.2 / 0.0321)

@@ -33,7 +33,9 @@ RULES = Rules(
         "p": Tolerance(abs=1e-3),  # p-values: near 0 only the verdict matters (column sig., compared exactly)
         "ΔBIC": Tolerance(rel=0.02, abs=1.0),
         "cut": Tolerance(abs=1.0), "explained": Tolerance(abs=1.0), "change": Tolerance(abs=1.0),  # percent points
-        "MED (m)": Tolerance(abs=1e-3), "max error (m)": Tolerance(abs=5e-3),  # metres, of one simulated flight
+        # fly's errors (m) of one simulated flight: a mean to 1 mm, the largest to 5 mm
+        "MED x-y": Tolerance(abs=1e-3), "MED 3-D": Tolerance(abs=1e-3), "z mean": Tolerance(abs=1e-3),
+        "max x-y": Tolerance(abs=5e-3),
     },
     names=frozenset({"#", "effect", "sig.", "axis", "unit", "residual"}),
 )
