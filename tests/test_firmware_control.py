@@ -87,3 +87,32 @@ def test_quaternion_compression_round_trips_cflib():
     w, x, y, z = quat_decompress(compress_quaternion([q[1], q[2], q[3], q[0]]))
     assert (w, x, y, z) == pytest.approx(q, abs=3e-3) or (w, x, y, z) == pytest.approx([-c for c in q], abs=3e-3)
     assert euler_from_quat_floats(tuple(q)) == pytest.approx(euler_from_quat(torch.tensor(q, dtype=torch.float64)).tolist())
+
+
+def test_priorities_hand_over_between_radio_and_high_level_commander(params):
+    from sfdeploy.crazyflie.firmware import FirmwareCommander
+
+    lines = []
+    fw = FirmwareCommander(params.__getitem__, clock=lambda: 0.0, dt=0.002, console=lines.append)
+    state = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    t = [0.0]
+
+    def ticks(n: int = 5):  # the high-level commander is asked every 5th tick (100 Hz)
+        for _ in range(n):
+            out = fw.command(*state, t[0])
+            t[0] += 0.002
+        return out
+
+    assert ticks() is None and fw.setpoint_source == "null"  # boot: the idle planner's null setpoint
+    assert fw.hl.takeoff(0, 0.5, 0.0, True, 1.0) == 0
+    assert ticks() is not None and fw.setpoint_source == "high-level commander"
+    fw.setpoint(Setpoint(mode_x=Mode.ABS, mode_y=Mode.ABS, mode_z=Mode.ABS, position=(0.0, 0.0, 0.3), source="position"))
+    assert fw.hl.planner.state == PlanState.IDLE  # a radio setpoint stops the high-level commander
+    assert ticks(10) is not None and fw.setpoint_source == "position"  # the idle planner's null (priority 1) waits
+    fw.relax_priority()  # send_notify_setpoint_stop
+    assert ticks() is None and fw.setpoint_source == "null"  # handed back to the idle high-level commander: motors off
+    assert fw.hl.takeoff(0, 0.5, 0.0, True, 1.0) == 0 and fw.hl.takeoff(0, 0.5, 0.0, True, 1.0) == 1
+    assert lines == ["HL: takeoff refused: the planner is flying, not idle"]
+    fw.emergency_stop()
+    assert ticks() is None and fw.hl.go_to(0, False, False, (1.0, 0.0, 0.5), 0.0, 1.0) == 16  # EBUSY
+    assert "supervisor does not allow flight" in lines[-1]

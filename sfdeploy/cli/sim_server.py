@@ -11,9 +11,11 @@ from .common import add_effects_arg, add_vehicle_arg, console, effects_from_args
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim-server", help="run a simulated Crazyflie that speaks CRTP over UDP",
-                       description="A simulated Crazyflie (firmware rate loop at 500 Hz behind cflib's UDP driver): "
-                                   "fly it with `sfdeploy fly --link udp://127.0.0.1:19850`. Fault times count "
-                                   "from take-off (the first setpoint with thrust).")
+                       description="A simulated Crazyflie (the stock firmware's commander, PID cascade, high-level "
+                                   "commander and rate loop at 500 Hz behind cflib's UDP driver): fly it with "
+                                   "`sfdeploy fly --link udp://127.0.0.1:19850` or your own cflib script; what it does "
+                                   "not model it prints on the firmware console and its status line. Fault times "
+                                   "count from take-off (the first setpoint with thrust).")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=19850, help="UDP port (default 19850; cflib scans 19850-19859)")
     add_vehicle_arg(p, "the simulated vehicle")
