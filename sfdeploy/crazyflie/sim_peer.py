@@ -507,10 +507,20 @@ class SimCrazyflie:
             self._send(crtp.LINKCTRL, 0, pkt.data, stream=True)
         elif pkt.channel == 1:  # link source: identify as a Crazyflie
             self._send(crtp.LINKCTRL, 1, crtp.LINK_SOURCE_MAGIC.ljust(crtp.MAX_PAYLOAD, b"\0"))
+        else:
+            self._not_served(pkt)
 
     def _on_platform(self, pkt: crtp.Packet) -> None:
         if pkt.channel == 1 and pkt.data[0] == 0:
             self._send(crtp.PLATFORM, 1, b"\x00" + struct.pack("<i", crtp.PROTOCOL_VERSION))
+        else:
+            self._not_served(pkt)
+
+    def _not_served(self, pkt: crtp.Packet) -> None:
+        """A request on a served port that the simulated firmware has no answer for: said once on the console."""
+        self.stats["ignored"] += 1
+        self._console(f"CRTP: port {pkt.port} channel {pkt.channel} request {pkt.data[0]} is not served by the "
+                      f"simulated firmware; ignored", once=True)
 
     def _on_mem(self, pkt: crtp.Packet) -> None:
         """The memory subsystem with one memory, id 0: the trajectory memory (info, read, write)."""
@@ -544,15 +554,19 @@ class SimCrazyflie:
                 self.stats["log_toc_items" if log else "param_toc_items"] += 1
                 type_byte, group, name = entries[ident]
                 self._send(port, 0, bytes((cmd,)) + crtp.toc_item(ident, type_byte, group, name))
+        else:
+            self._not_served(pkt)  # the v1 TOC commands of old clients
 
     def _on_param(self, pkt: crtp.Packet) -> None:
         if pkt.channel == 0:
             self._toc(crtp.PARAM, pkt, [(p.type_byte, p.group, p.name) for p in self._params], self.param_crc, False)
             return
         if pkt.channel not in (1, 2):
+            self._not_served(pkt)
             return
         ident = struct.unpack("<H", pkt.data[:2])[0]
         if ident >= len(self._params):
+            self._console(f"PARAM: no parameter with id {ident} (the TOC has {len(self._params)}); ignored", once=True)
             return
         entry = self._params[ident]
         if pkt.channel == 1:  # read
@@ -570,6 +584,8 @@ class SimCrazyflie:
             with self._blocks_lock:
                 err = self._log_control(cmd, block_id, pkt.data[2:])
             self._send(crtp.LOGGING, 1, bytes((cmd, block_id, err)))
+        else:
+            self._not_served(pkt)
 
     def _log_control(self, cmd: int, block_id: int, args: bytes) -> int:
         """Apply a log-control command; returns the firmware's error code (0 ok)."""
@@ -700,6 +716,11 @@ class SimCrazyflie:
             self.stats["extpose"] += 1
         elif pkt.channel == 1 and pkt.data[0] == crtp.LOC_EMERGENCY_STOP:
             self._emergency_stop("localization emergency stop")
+        elif pkt.channel == 0:  # cflib send_extpos: a position without orientation
+            self.last_extpose = crtp.unpack_finite("<fff", pkt.data[:12]) + self.last_extpose[3:]
+            self.stats["extpose"] += 1
+        else:
+            self._not_served(pkt)
 
     def _emergency_stop(self, why: str) -> None:
         self.commander.emergency_stop()
@@ -712,6 +733,8 @@ class SimCrazyflie:
             self._send(crtp.SUPERVISOR, 1, bytes((0x80 | cmd, 1, pkt.data[1] if len(pkt.data) > 1 else 1)))
         elif pkt.channel == 1 and cmd == crtp.SUP_EMERGENCY_STOP:
             self._emergency_stop("supervisor emergency stop")
+        else:
+            self._not_served(pkt)
 
     # -- the 500 Hz side --------------------------------------------------------
     def _command(self, sim_time: float):
