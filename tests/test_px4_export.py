@@ -13,7 +13,8 @@ from sfdeploy.errors import InputError
 from sfdeploy.logs import read_flight_log
 from sfdeploy.paths import DEFAULT_POLICY
 from sfdeploy.policy import load_policy
-from sfdeploy.px4.bundle import bundle_vehicle_path, check_bundle, load_bundle_thrust
+from sfdeploy.policy.export import bundle_vehicle_path
+from sfdeploy.px4.bundle import check_bundle, load_bundle_thrust
 from sfdeploy.px4.thrust import px4_thrust_for
 from sfdeploy.vehicle import load_vehicle
 
@@ -23,12 +24,14 @@ def bundle(tmp_path_factory):
     return export_air_bundle(tmp_path_factory.mktemp("export") / "air_bundle")
 
 
-def test_a_crazyflie_policy_is_refused_without_retarget(tmp_path, capsys):
-    assert main(["export", str(DEFAULT_POLICY), "--platform", "air", "-o", str(tmp_path / "b")]) == 2
+def test_a_crazyflie_policy_is_retargeted_and_refused_with_its_raw_newtons(tmp_path, capsys):
+    assert main(["export", str(DEFAULT_POLICY), "--platform", "air", "--no-retarget", "-o", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and err.startswith("error: policy simpleflight_released was trained for "
-                                                   "crazyflie21_simpleflight (32 g), not for air_px4_250 (1200 g)")
+    assert err.count("\n") == 0 and err.startswith("error: policy simpleflight_released with its raw Newtons on "
+                                                   "air_px4_250 reaches thrust-to-weight 0.04 (< 1.1)"), err
     assert not (tmp_path / "b").exists()
+    assert main(["export", str(DEFAULT_POLICY), "--platform", "air", "-o", str(tmp_path / "d")]) == 0  # the default
+    assert "retargeted simpleflight_released: thrust x 37.3832" in capsys.readouterr().out
     assert main(["export", str(DEFAULT_POLICY / "policy.ts"), "--platform", "air", "-o", str(tmp_path / "c")]) == 2
     assert "expected a bundle directory with checkpoint.pt" in capsys.readouterr().err
 

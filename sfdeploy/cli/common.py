@@ -30,6 +30,9 @@ def add_controller_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=("policy", "baseline"), default="policy",
                    help="fly the policy or the geometric (SE3) baseline")
     p.add_argument("--device", default="cpu", help="torch device for the policy and simulator (cpu, cuda)")
+    p.add_argument("--no-retarget", action="store_true",
+                   help="fly the policy's raw Newtons on a vehicle it was not trained for (default: thrust x "
+                        "m_vehicle / m_trained, clamped to the vehicle's thrust range)")
 
 
 def add_trust_arg(p: argparse.ArgumentParser) -> None:
@@ -63,14 +66,19 @@ def check_device(device: str) -> str:
 
 
 def controller_from_args(args: argparse.Namespace, vehicle: VehicleModel):
-    """The policy controller (from --policy) or the geometric baseline (for ``vehicle``)."""
+    """(controller, retarget): the policy controller from --policy, its thrust retargeted to ``vehicle`` (the
+    model the link believes) unless --no-retarget (:mod:`sfdeploy.policy.retarget`), and what retargeting did
+    (None if nothing); or the geometric baseline for ``vehicle``."""
     from ..control import GeometricController, PolicyController
-    from ..policy import load_policy
+    from ..policy import LoadedPolicy, load_policy
+    from ..policy.retarget import deploy_metadata
 
     device = check_device(args.device)
     if args.controller == "baseline":
-        return GeometricController(vehicle)
-    return PolicyController(load_policy(resolve(args.policy), device=device, trust_torchscript=args.trust_torchscript))
+        return GeometricController(vehicle), None
+    policy = load_policy(resolve(args.policy), device=device, trust_torchscript=args.trust_torchscript)
+    meta, done = deploy_metadata(policy.metadata, vehicle, enabled=not args.no_retarget)
+    return PolicyController(LoadedPolicy(policy.module, meta, policy.path)), done
 
 
 def fmt_m(x: float | None, signed: bool = False) -> str:

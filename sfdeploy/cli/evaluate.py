@@ -31,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
     vehicle = vehicle_from_args(args.vehicle)
     calibration = vehicle_from_args(args.calibration) if args.calibration else vehicle
     effects = effects_from_args(args.effects, vehicle)
-    rows = [controller_from_args(args, calibration)]
+    controller, retargeted = controller_from_args(args, calibration)
+    rows = [controller]
     if not args.no_baseline and args.controller != "baseline":
         rows.append(GeometricController(calibration))
     results = {}
@@ -46,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json({name: {r.case.label: r.summary.to_dict() for r in res} for name, res in results.items()})
     else:
+        if retargeted is not None:
+            console.print(retargeted.line(), soft_wrap=True)
         table = Table(title=f"MED (m), mean (std) — vehicle {vehicle.name}"
                       + (f", effects {', '.join(effects)}" if effects else ""))
         table.add_column("controller")

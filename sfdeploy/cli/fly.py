@@ -73,14 +73,14 @@ def _geofence(text: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
 
 def run(args: argparse.Namespace) -> int:
     if args.vehicle is None:  # a platform bundle (sfdeploy export --platform) carries its vehicle model
-        from ..px4.bundle import bundle_vehicle_path
+        from ..policy.export import bundle_vehicle_path
 
         bundled = bundle_vehicle_path(resolve(args.policy)) if args.controller == "policy" else None
         args.vehicle = str(bundled or DEFAULT_VEHICLE)
     vehicle = vehicle_from_args(args.vehicle)
     calibration = vehicle_from_args(args.calibration) if args.calibration else None
     track = make_trajectory(args.traj, args.speed, laps=args.laps, duration=args.duration, seed=args.seed)
-    controller = controller_from_args(args, calibration or vehicle)
+    controller, retargeted = controller_from_args(args, calibration or vehicle)
     lo, hi = _geofence(args.geofence)
     safety = SafetyConfig(geofence_min=lo, geofence_max=hi, max_tilt_deg=args.max_tilt, stale_periods=args.stale_periods,
                           battery_range=None if args.link == "sim" else vehicle.battery_range)
@@ -91,8 +91,12 @@ def run(args: argparse.Namespace) -> int:
     options = FlyOptions(skip_laps=args.skip_laps, out_dir=Path(args.out), name=args.name, plot=not args.no_plot)
     meta = {"vehicle": vehicle.name, "vehicle_file": str(resolve(args.vehicle)), "controller": controller.name,
             "policy": None if args.controller == "baseline" else str(resolve(args.policy)),
+            "retargeted": None if retargeted is None else retargeted.to_dict(),
+            "action_scaling": getattr(getattr(controller, "meta", None), "action", None) and controller.meta.action.to_dict(),
             "trajectory": {"name": args.traj, "speed": args.speed, "laps": args.laps, "duration": track.duration,
                            "seed": args.seed}}
+    if retargeted is not None and not args.json:
+        console.print(retargeted.line(), soft_wrap=True)
     status = _Status(enabled=link.realtime and not args.json)
     started = time.perf_counter()
     with StopSignals() as stops:  # SIGTERM and SIGHUP stop the flight as Ctrl-C does
@@ -107,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
         "completed": res.completed, "reason": res.reason,
         "log": str(summary.log_path), "plot": None if summary.plot_path is None else str(summary.plot_path),
         "steps": res.steps, "wall_time_s": wall, "loop": res.stats.summary(), "controller": controller.name,
+        "retargeted": meta["retargeted"],
     }
     if args.json:
         print_json(out)

@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     vehicle = vehicle_from_args(args.vehicle)
     effects = effects_from_args(args.effects, vehicle)
     traj = make_synth_trajectory(args.traj, args.seconds, seed=args.seed)
-    controller = controller_from_args(args, vehicle)
+    controller, _ = controller_from_args(args, vehicle)
     out = Path(args.out)
     if out.suffix.lower() != ".csv":
         raise InputError(f"-o {out}: a flight log is a .csv file")

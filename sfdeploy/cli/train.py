@@ -31,6 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--nproc", type=int, default=1, metavar="N",
                    help="data-parallel ranks on this machine (torchrun; num_envs is split between them; "
                         "gloo on CPU, one GPU per rank with --device cuda)")
+    p.add_argument("--init", default=None, metavar="POLICY_DIR",
+                   help="fine-tune: start from this bundle's actor (thrust retargeted to --vehicle; without a critic "
+                        "in it the critic first learns with the actor frozen, config init_critic_iterations)")
     p.add_argument("--resume", action="store_true", help="continue the run in --output from its checkpoint")
     p.add_argument("--seed", type=int, default=None, help="seed (overrides the config's)")
     p.add_argument("--json", action="store_true", help="print the final results as JSON")
@@ -48,6 +51,8 @@ def command_line(args: argparse.Namespace, nproc: int = 1) -> str:
 def train_arguments(args: argparse.Namespace, vehicle: str) -> list[str]:
     """The arguments of this command but ``--nproc`` (what each rank is started with), the vehicle as ``vehicle``."""
     parts = ["--vehicle", vehicle, "-o", args.output]
+    if args.init:
+        parts += ["--init", display(resolve(args.init))]
     if args.resume:
         parts.append("--resume")
     if args.config:
@@ -85,6 +90,10 @@ def run(args: argparse.Namespace) -> int:
         cfg = load_config(args.config, args.set)
     if args.seed is not None:
         cfg.seed = args.seed
+    if args.init:
+        if args.resume:
+            raise InputError("--init with --resume: a resumed run continues from its own checkpoint")
+        cfg.init = str(resolve(args.init))
     if args.nproc != 1 and not distributed.under_launcher():
         rank_config(cfg, distributed.Ranks(world_size=args.nproc))  # the split is checked before any rank starts
         worker_args = train_arguments(args, args.vehicle) + (["--json"] if args.json else [])
@@ -126,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
         results = {trainer.name: res}
     plot_training_curve(state.rows, out / CURVE_NAME, f"{trainer.name} ({vehicle.name})")
     write_readme(out, trainer.name, trainer.command, vehicle.name, state.frames, state.iteration, state.wall_time, results,
-                 config_differences(cfg.to_dict(), TrainConfig().to_dict()))
+                 config_differences(cfg.to_dict(), TrainConfig().to_dict()), init=trainer.init_provenance)
     if args.json:
         print_json({"output": str(out), "iterations": state.iteration, "frames": state.frames,
                     "wall_time_s": state.wall_time,

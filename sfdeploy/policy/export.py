@@ -4,7 +4,9 @@ A bundle directory holds
 - ``policy.ts``: the TorchScript actor (observation -> action in [-1, 1]^4),
   with the metadata embedded as the extra file ``metadata.json``, for runtimes outside sfdeploy;
 - ``metadata.json``: the same metadata, for people and other tools;
-- ``checkpoint.pt``: sfdeploy's checkpoint (weights + metadata), what sfdeploy itself loads.
+- ``checkpoint.pt``: sfdeploy's checkpoint (weights + metadata), what sfdeploy itself loads;
+- for a platform bundle (``sfdeploy export --platform``) also ``vehicle.yaml``: the vehicle model it is
+  for, which ``sfdeploy fly --policy BUNDLE`` takes unless ``--vehicle`` is given.
 
 Loading runs no code from the folder: :func:`load_policy` reads ``checkpoint.pt`` with
 ``torch.load(weights_only=True)``, validates the metadata, rebuilds the network and compiles
@@ -21,6 +23,7 @@ from pathlib import Path
 import torch
 
 from ..errors import InputError
+from ..vehicle import VehicleModel, save_vehicle
 from .checkpoint import actor_from_checkpoint, load_checkpoint, save_checkpoint
 from .safe_load import check_archive
 from .metadata import PolicyMetadata
@@ -30,6 +33,7 @@ EXPORT_TOLERANCE = 1e-6  # max |TorchScript - eager| action difference an export
 TS_NAME = "policy.ts"
 META_NAME = "metadata.json"
 CKPT_NAME = "checkpoint.pt"
+VEHICLE_NAME = "vehicle.yaml"
 
 
 @dataclass
@@ -52,6 +56,27 @@ def export_bundle(out_dir: str | Path, metadata: PolicyMetadata, actor: Actor, c
     scripted.save(str(d / TS_NAME), _extra_files={META_NAME: meta_json})
     (d / META_NAME).write_text(meta_json + "\n")
     return d
+
+
+def export_vehicle_bundle(out_dir: str | Path, metadata: PolicyMetadata, actor: Actor, vehicle: VehicleModel,
+                          extra: dict | None = None) -> Path:
+    """:func:`export_bundle` plus ``vehicle.yaml``, for a policy whose metadata is for ``vehicle`` (trained for it
+    or retargeted to it, :mod:`.retarget`); returns the directory."""
+    if metadata.vehicle is None or metadata.vehicle.name != vehicle.name:
+        trained = "an unknown vehicle" if metadata.vehicle is None else f"vehicle {metadata.vehicle.name}"
+        raise InputError(f"policy {metadata.name} was trained for {trained}, not {vehicle.name} "
+                         "(train one for this vehicle, or retarget it)")
+    d = export_bundle(out_dir, metadata, actor, extra=extra)
+    save_vehicle(vehicle, d / VEHICLE_NAME, header=f"vehicle model of this bundle ({vehicle.name})")
+    return d
+
+
+def bundle_vehicle_path(policy: str | Path) -> Path | None:
+    """The vehicle.yaml of the bundle that ``policy`` (a directory or a file in it) belongs to, if any."""
+    p = Path(policy)
+    d = p if p.is_dir() else p.parent
+    f = d / VEHICLE_NAME
+    return f if f.is_file() else None
 
 
 def export_difference(bundle: str | Path, actor: Actor, n: int = 10_000, seed: int = 0) -> float:

@@ -20,14 +20,15 @@ HIDDEN_LIMITS = (8, 1024)  # at most 8 hidden layers of at most 1024 units
 @dataclass
 class PolicyMetadata:
     """name; observation layout; action scaling to CTBR; network widths; control period (s);
-    the vehicle model it was trained for; free-form provenance of its training or import."""
+    the vehicle model it was trained for (None: unknown, it cannot be retargeted); free-form provenance of
+    its training or import."""
 
     name: str
     observation: ObservationSpec
     action: ActionScaling
     hidden: list[int]
     control_period: float
-    vehicle: VehicleModel
+    vehicle: VehicleModel | None
     provenance: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -38,7 +39,7 @@ class PolicyMetadata:
             "network": {"actor_hidden": list(self.hidden), "activation": "elu", "layer_norm": True,
                         "output": "tanh(mean)"},
             "control_period": self.control_period,
-            "vehicle": vehicle_to_dict(self.vehicle),
+            "vehicle": None if self.vehicle is None else vehicle_to_dict(self.vehicle),
             "provenance": self.provenance,
         }
 
@@ -57,7 +58,7 @@ class PolicyMetadata:
                 action=ActionScaling.from_dict(d["action"]),
                 hidden=_hidden(mapping(d["network"], "network").get("actor_hidden")),
                 control_period=number(d, "control_period", *CONTROL_PERIOD_RANGE, "s"),
-                vehicle=_vehicle(d["vehicle"]),
+                vehicle=None if d.get("vehicle") is None else _vehicle(d["vehicle"]),
                 provenance=mapping(d.get("provenance", {}), "provenance"),
             )
         except KeyError as e:

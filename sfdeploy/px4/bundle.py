@@ -12,7 +12,6 @@ A bundle directory holds what the Orin beside the PX4 needs to fly:
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -20,49 +19,26 @@ import yaml
 
 from ..control import PolicyController
 from ..errors import InputError
-from ..policy import LoadedPolicy, PolicyMetadata, export_bundle, load_policy
+from ..policy import LoadedPolicy, PolicyMetadata, load_policy
+from ..policy.export import export_vehicle_bundle
 from ..policy.network import Actor
 from ..trajectories import make_trajectory
 from ..types import State
-from ..vehicle import VehicleModel, save_vehicle
+from ..vehicle import VehicleModel
 from .thrust import Px4Thrust, px4_thrust_for
 
-VEHICLE_FILE = "vehicle.yaml"
 THRUST_FILE = "px4_thrust.yaml"
-
-
-def retarget_metadata(meta: PolicyMetadata, vehicle: VehicleModel) -> PolicyMetadata:
-    """The metadata of a policy trained for another vehicle, moved to ``vehicle`` by mass: the thrust full scale
-    grows with the mass ratio, so each action asks for the same acceleration (rates are unchanged)."""
-    ratio = vehicle.mass / meta.vehicle.mass
-    action = replace(meta.action, thrust_full_scale=meta.action.thrust_full_scale * ratio)
-    provenance = {**meta.provenance, "retargeted": {
-        "from_vehicle": meta.vehicle.name, "to_vehicle": vehicle.name, "thrust_scale": ratio,
-        "method": "thrust full scale times the mass ratio (same commanded acceleration); not trained on this vehicle"}}
-    return replace(meta, action=action, vehicle=vehicle, provenance=provenance)
 
 
 def write_air_bundle(out_dir: str | Path, meta: PolicyMetadata, actor: Actor, vehicle: VehicleModel,
                      extra: dict | None = None) -> Path:
     """Write the policy files, vehicle.yaml and px4_thrust.yaml into ``out_dir``; returns the directory."""
-    if meta.vehicle.name != vehicle.name:
-        raise InputError(f"policy {meta.name} was trained for vehicle {meta.vehicle.name}, not {vehicle.name} "
-                         "(train one for this vehicle, or retarget it)")
-    d = export_bundle(out_dir, meta, actor, extra=extra)
-    save_vehicle(vehicle, d / VEHICLE_FILE, header=f"vehicle model of this bundle ({vehicle.name})")
+    d = export_vehicle_bundle(out_dir, meta, actor, vehicle, extra=extra)
     thrust = px4_thrust_for(vehicle)
     header = ("# Collective thrust N <-> PX4 normalised thrust (sfdeploy.px4.thrust). Set these PX4 parameters\n"
               "# on the vehicle: " + ", ".join(f"{k} = {v}" for k, v in thrust.px4_params().items()) + "\n")
     (d / THRUST_FILE).write_text(header + yaml.safe_dump(thrust.to_dict(), sort_keys=False))
     return d
-
-
-def bundle_vehicle_path(policy: str | Path) -> Path | None:
-    """The vehicle.yaml of the bundle that ``policy`` (a directory or a file in it) belongs to, if any."""
-    p = Path(policy)
-    d = p if p.is_dir() else p.parent
-    f = d / VEHICLE_FILE
-    return f if f.is_file() else None
 
 
 def load_bundle_thrust(bundle: str | Path) -> Px4Thrust:

@@ -94,6 +94,8 @@ class TrainConfig:
     checkpoint_every: int = 10  # iterations
     eval_every: int = 20  # iterations between figure-eight normal MED evaluations (0: never)
     final_eval: bool = True  # the seven benchmark cases at the end
+    init: str = ""  # policy bundle (or checkpoint.pt) whose actor the run starts from (fine-tuning; "" = from scratch)
+    init_critic_iterations: int = 20  # with init and no critic in it: iterations that train the critic, actor frozen
 
     # -- derived ------------------------------------------------------------
     @property
@@ -114,6 +116,8 @@ class TrainConfig:
         for k in ("time_limit_minutes", "rate_hz", "reset_tilt"):
             if getattr(self, k) < 0:
                 raise InputError(f"config {k}: must be >= 0, got {getattr(self, k)!r}")
+        if self.init_critic_iterations < 0:
+            raise InputError(f"config init_critic_iterations: must be >= 0, got {self.init_critic_iterations}")
         if self.eval_every < 0:
             raise InputError(f"config eval_every: must be >= 0, got {self.eval_every}")
         for k in ("actor_hidden", "critic_hidden"):

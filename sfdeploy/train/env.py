@@ -80,7 +80,9 @@ class TrainEnv:
     step also returns the last actor observation of the episodes it ends (what gymnasium's autoreset reports)."""
 
     def __init__(self, vehicle: VehicleModel, cfg: TrainConfig, device: str | torch.device = "cpu",
-                 compile_sim: bool = False, final_observations: bool = False):
+                 compile_sim: bool = False, final_observations: bool = False, scaling: ActionScaling | None = None):
+        """``scaling``: the policy's action scaling (default: SimpleFlight's for ``vehicle``; a fine-tuned policy
+        keeps the retargeted scaling of the policy it starts from)."""
         self.vehicle = vehicle
         self.final_observations = final_observations
         self.cfg = cfg
@@ -88,7 +90,7 @@ class TrainEnv:
         self.B = cfg.num_envs
         self.sim = Simulator(vehicle, self.B, device=self.device, dt=cfg.dt, rate_hz=cfg.rate_hz or None,
                              effects={**vehicle.effects, **cfg.effects}, seed=cfg.seed, compile=compile_sim)
-        self.scaling = action_scaling_for(vehicle)
+        self.scaling = scaling or action_scaling_for(vehicle)
         self.spec = observation_spec_for(cfg)
         self.stride = round(self.spec.future_spacing / cfg.dt)
         self.horizon = cfg.episode_length + (self.spec.future_points - 1) * self.stride + 1

@@ -142,8 +142,9 @@ class PPO:
         """Denormalised value estimates (n,) of final states of truncated episodes."""
         return self.value_norm.denormalize(self.values(critic_obs)) if len(critic_obs) else critic_obs[:, 0]
 
-    def update(self, batch: Batch) -> dict[str, float]:
-        """Four epochs (cfg.epochs) of cfg.minibatches minibatches; returns loss statistics."""
+    def update(self, batch: Batch, train_actor: bool = True) -> dict[str, float]:
+        """Four epochs (cfg.epochs) of cfg.minibatches minibatches; returns loss statistics. With
+        ``train_actor`` False only the critic learns (the warm-up of a fine-tuning run)."""
         cfg = self.cfg
         v_old_norm = self.values(batch.critic_obs)  # (T, B)
         value = self.value_norm.denormalize(v_old_norm)
@@ -167,7 +168,8 @@ class PPO:
             perm = torch.randperm(N, generator=self.generator, device=adv.device)
             for k in range(cfg.minibatches):
                 idx = perm[k * mb:(k + 1) * mb]
-                mean, log_std = self.policy_head(obs[idx])
+                with torch.set_grad_enabled(train_actor):  # a frozen actor: no graph (and no DDP reduction)
+                    mean, log_std = self.policy_head(obs[idx])
                 logp = gaussian_log_prob(u[idx], mean, log_std)
                 log_ratio = logp - logp_old[idx]
                 ratio = torch.exp(log_ratio)
@@ -180,10 +182,12 @@ class PPO:
                 v_clipped = v_old_norm[idx] + (v - v_old_norm[idx]).clamp(-cfg.clip, cfg.clip)
                 value_loss = torch.max(huber(v, ret_norm[idx]), huber(v_clipped, ret_norm[idx])).mean()
 
-                self.opt_actor.zero_grad(set_to_none=True)
-                actor_loss.backward()
-                gn_a = nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.max_grad_norm)
-                self.opt_actor.step()
+                gn_a = torch.zeros(())
+                if train_actor:
+                    self.opt_actor.zero_grad(set_to_none=True)
+                    actor_loss.backward()
+                    gn_a = nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.max_grad_norm)
+                    self.opt_actor.step()
                 self.opt_critic.zero_grad(set_to_none=True)
                 value_loss.backward()
                 gn_c = nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
@@ -198,7 +202,7 @@ class PPO:
                     stats["grad_norm_actor"] += float(gn_a)
                     stats["grad_norm_critic"] += float(gn_c)
                 n_updates += 1
-                if cfg.lr_schedule == "adaptive":
+                if cfg.lr_schedule == "adaptive" and train_actor:
                     self.adapt_lr(kl)
         names = list(stats)
         means = self.ranks.mean(torch.tensor([stats[k] / n_updates for k in names], dtype=torch.float64,

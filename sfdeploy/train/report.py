@@ -59,12 +59,15 @@ def eval_table_markdown(results: dict[str, list[CaseResult]]) -> str:
 
 
 def write_readme(out_dir: str | Path, name: str, command: str, vehicle_name: str, frames: int, iterations: int,
-                 wall_time: float, results: dict[str, list[CaseResult]] | None, config_lines: list[str]) -> Path:
-    """The bundle's README.md: how it was made, how long it took, how it flies."""
+                 wall_time: float, results: dict[str, list[CaseResult]] | None, config_lines: list[str],
+                 init: dict | None = None) -> Path:
+    """The bundle's README.md: how it was made, how long it took, how it flies (``init``: the policy a
+    fine-tuning run started from, as the trainer records it)."""
     d = Path(out_dir)
     hours, rem = divmod(int(round(wall_time)), 3600)
+    origin = "trained from scratch" if init is None else f"fine-tuned from `{init['policy']}`"
     text = [f"# {name}", "",
-            f"A SimpleFlight-recipe PPO policy trained from scratch with `sfdeploy train` for the vehicle "
+            f"A SimpleFlight-recipe PPO policy {origin} with `sfdeploy train` for the vehicle "
             f"`{vehicle_name}`.", "", "Produced by:", "", "```bash", command, "```", "",
             f"- training: {iterations} PPO iterations, {frames / 1e6:.1f} M frames, wall time "
             f"{hours} h {rem // 60:02d} min {rem % 60:02d} s (training, checkpoints and periodic evaluation; "

@@ -26,13 +26,13 @@ import torch
 from ..control import PolicyController
 from ..errors import InputError
 from ..evaluate import BENCHMARK, CaseResult, evaluate
-from ..policy import Actor, Critic, PolicyMetadata, export_bundle
+from ..policy import ActionScaling, Actor, Critic, PolicyMetadata, export_bundle
 from ..policy.export import CKPT_NAME, LoadedPolicy
 from ..policy.safe_load import safe_torch_load
 from ..vehicle import VehicleModel
 from .config import TrainConfig, config_from_dict
 from .distributed import Ranks, rank_seed
-from .env import TrainEnv
+from .env import TrainEnv, observation_spec_for
 from .ppo import PPO, Batch
 
 ENV_STATE_NAME = "env_state.pt"
@@ -71,11 +71,18 @@ class Trainer:
         if cfg.deterministic:
             torch.use_deterministic_algorithms(True)
         torch.manual_seed(cfg.seed)
-        self.env = TrainEnv(vehicle, rank_config(cfg, ranks), self.device, compile_sim=compile_sim)
+        init = start_from(cfg, vehicle) if cfg.init else None
+        self.init_provenance = None if init is None else init.provenance
+        self.env = TrainEnv(vehicle, rank_config(cfg, ranks), self.device, compile_sim=compile_sim,
+                            scaling=None if init is None else init.scaling)
         self.actor = Actor(self.env.actor_obs_dim, tuple(cfg.actor_hidden), 4).to(self.device)
         with torch.no_grad():
             self.actor.log_std.fill_(cfg.ppo.init_log_std)
         self.critic = Critic(self.env.critic_obs_dim, tuple(cfg.critic_hidden)).to(self.device)
+        self.critic_warmup = 0  # iterations at the start in which the actor is frozen
+        if init is not None:
+            self.actor.load_state_dict(init.actor)  # with the bundle's own log_std
+            self.critic_warmup = cfg.init_critic_iterations
         gen = torch.Generator(device=self.device).manual_seed(rank_seed(cfg.seed, ranks.rank) + 1)
         self.ppo = PPO(self.actor, self.critic, cfg.ppo, gen, ranks)
         self.state = TrainState()
@@ -88,7 +95,8 @@ class Trainer:
             provenance={"source": "sfdeploy train (SimpleFlight PPO recipe)", "command": self.command,
                         "iterations": self.state.iteration, "frames": self.state.frames,
                         "wall_time_s": round(self.state.wall_time, 1), "seed": self.cfg.seed,
-                        "date": datetime.date.today().isoformat(), "config": self.cfg.to_dict()})
+                        "date": datetime.date.today().isoformat(), "config": self.cfg.to_dict(),
+                        **({} if self.init_provenance is None else {"init": self.init_provenance})})
 
     def save(self) -> None:
         """Write the bundle (with the learner's state in checkpoint.pt), the env state and the metrics
@@ -194,7 +202,7 @@ class Trainer:
             self.env.refresh_pool()
         batch, row = self.rollout()
         t1 = time.perf_counter()
-        row.update(self.ppo.update(batch))
+        row.update(self.ppo.update(batch, train_actor=s.iteration >= self.critic_warmup))
         t2 = time.perf_counter()
         s.iteration += 1
         s.frames += cfg.frames_per_iteration
@@ -258,6 +266,43 @@ def rank_config(cfg: TrainConfig, ranks: Ranks) -> TrainConfig:
 def env_state_name(rank: int) -> str:
     """The file of rank ``rank``'s environment state in the output directory."""
     return ENV_STATE_NAME if rank == 0 else f"env_state.rank{rank}.pt"
+
+
+@dataclass
+class InitPolicy:
+    """The policy a fine-tuning run starts from: actor weights, the action scaling on the training vehicle
+    (retargeted, :mod:`sfdeploy.policy.retarget`) and what to record about it."""
+
+    actor: dict
+    scaling: ActionScaling
+    provenance: dict
+
+
+def start_from(cfg: TrainConfig, vehicle: VehicleModel) -> InitPolicy:
+    """Read ``cfg.init`` (a bundle directory or checkpoint.pt) for fine-tuning on ``vehicle``: its observation
+    layout must be this config's; ``cfg.actor_hidden`` becomes its widths. InputError naming the problem."""
+    from ..policy.checkpoint import load_checkpoint
+    from ..policy.retarget import deploy_metadata
+
+    src = Path(cfg.init)
+    ckpt = src / CKPT_NAME if src.is_dir() else src
+    if not ckpt.is_file():
+        raise InputError(f"--init {cfg.init}: no {CKPT_NAME} (expected a policy bundle directory or its checkpoint)")
+    data = load_checkpoint(ckpt)
+    meta: PolicyMetadata = data["metadata"]
+    wanted = observation_spec_for(cfg)
+    if meta.observation.to_dict() != wanted.to_dict():
+        raise InputError(f"--init {cfg.init}: policy {meta.name} observes {meta.observation.dim} values "
+                         f"(attitude {meta.observation.attitude}, time input {meta.observation.time_repeat}), this "
+                         f"config {wanted.dim} (attitude {wanted.attitude}, time input {wanted.time_repeat}): "
+                         "another observation layout")
+    if abs(meta.control_period - cfg.dt) > 1e-12:
+        raise InputError(f"--init {cfg.init}: policy {meta.name} runs at {meta.control_period} s, this config at {cfg.dt} s")
+    deployed, done = deploy_metadata(meta, vehicle)
+    cfg.actor_hidden = list(meta.hidden)
+    return InitPolicy(data["actor"], deployed.action, {
+        "policy": meta.name, "path": str(src), "trained_for": None if meta.vehicle is None else meta.vehicle.name,
+        "retargeted": None if done is None else done.to_dict(), "critic_warmup_iterations": cfg.init_critic_iterations})
 
 
 def saved_config(checkpoint: Path) -> TrainConfig:
