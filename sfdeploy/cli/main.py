@@ -16,7 +16,7 @@ import sys
 from .. import __version__
 from ..errors import SfdeployError
 
-COMMAND_MODULES = ("fly", "evaluate", "policy", "vehicle", "calibrate", "sim_server", "firmware", "train", "model", "simulate_log", "export", "px4_sim")
+COMMAND_MODULES = ("fly", "evaluate", "policy", "vehicle", "calibrate", "sim_server", "firmware", "train", "model", "simulate_log", "export", "px4_sim", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:
