@@ -239,20 +239,26 @@ def set_value(cfg: TrainConfig, assignment: str) -> None:
     _apply(cfg, nested)
 
 
+def read_yaml_mapping(path: str | Path, what: str) -> dict:
+    """The mapping a YAML file holds (empty file: {}); InputError "``what`` PATH: ..." when it is missing,
+    not YAML or not a mapping."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{what} {p}: not found")
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise InputError(f"{what} {p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{what} {p}: expected a mapping of keys to values")
+    return data
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> TrainConfig:
     """The recipe defaults, updated from a YAML file and ``key=value`` overrides, validated."""
     cfg = TrainConfig()
     if path is not None:
-        p = Path(path)
-        if not p.is_file():
-            raise InputError(f"config {p}: not found")
-        try:
-            data = yaml.safe_load(p.read_text()) or {}
-        except yaml.YAMLError as e:
-            raise InputError(f"config {p}: not valid YAML ({str(e).splitlines()[0]})") from None
-        if not isinstance(data, dict):
-            raise InputError(f"config {p}: expected a mapping of keys to values")
-        _apply(cfg, data)
+        _apply(cfg, read_yaml_mapping(path, "config"))
     for o in overrides or []:
         set_value(cfg, o)
     return cfg.validate()

@@ -33,11 +33,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from ..errors import InputError
 from ..paths import DEFAULT_VEHICLE, resolve
-from .config import TrainConfig, config_from_dict, set_value
+from .config import TrainConfig, config_from_dict, read_yaml_mapping, set_value
 
 RESULT_NAME = "result.json"
 SPEC_KEYS = ("name", "vehicle", "base", "grid", "seeds", "cases", "cpus_per_trial", "gpus_per_trial")
@@ -103,14 +101,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
     from ..evaluate import BENCHMARK
 
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"sweep {p}: not found")
-    try:
-        data = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise InputError(f"sweep {p}: not valid YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(data, dict):
-        raise InputError(f"sweep {p}: expected a mapping with keys {', '.join(SPEC_KEYS)}")
+    data = read_yaml_mapping(p, "sweep")
     unknown = [k for k in data if k not in SPEC_KEYS]
     if unknown:
         raise InputError(f"sweep {p}: unknown key {unknown[0]!r} (known: {', '.join(SPEC_KEYS)})")
