@@ -10,6 +10,16 @@ from sfdeploy.paths import DEFAULT_POLICY, DEFAULT_VEHICLE, REFERENCE_DIR, SIMPL
 torch.set_num_threads(1)
 
 
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``gpu`` run only where CUDA is available."""
+    if torch.cuda.is_available():
+        return
+    skip = pytest.mark.skip(reason="needs CUDA (torch.cuda.is_available() is False)")
+    for item in items:
+        if "gpu" in item.keywords:
+            item.add_marker(skip)
+
+
 @pytest.fixture(scope="session")
 def vehicle():
     from sfdeploy.vehicle import load_vehicle
