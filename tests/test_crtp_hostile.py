@@ -209,3 +209,24 @@ def test_a_dead_worker_thread_ends_sim_server_with_one_line_and_exit_1(monkeypat
     err = capsys.readouterr().err
     assert code == 1 and time.monotonic() - t0 < 5.0
     assert err == "error: sim-server: the simulator thread died (ZeroDivisionError: division by zero); stopped\n"
+
+
+def test_a_callback_error_in_cflibs_packet_thread_is_counted_on_the_link(vehicle, tmp_path):
+    """cflib's packet thread catches what a packet callback raises and logs it; the connection counts those."""
+    from sfdeploy.crazyflie.connection import CflibConnection
+
+    peer = start_peer(vehicle)
+    conn = CflibConnection(peer.uri, tmp_path / "cache", timeout=10.0)
+    try:
+        cf = conn.open()
+        cf.add_port_callback(crtp.CONSOLE, lambda pk: 1 / 0)
+        for _ in range(3):
+            peer._send(crtp.CONSOLE, 0, b"hello")
+        deadline = time.monotonic() + 2.0
+        while conn.callback_errors.count < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert conn.callback_errors.count == 3 and conn.callback_errors.last == "ZeroDivisionError: division by zero"
+        assert conn.alive  # cflib went on serving the link
+    finally:
+        conn.close()
+        peer.stop()

@@ -310,3 +310,10 @@ def test_a_dead_mavlink_thread_ends_px4_sim_with_one_line_and_exit_1(monkeypatch
     err = capsys.readouterr().err
     assert code == 1 and time.monotonic() - t0 < 5.0
     assert err == "error: px4-sim: the MAVLink thread died (ZeroDivisionError: division by zero); stopped\n"
+
+
+def test_mavlink_key_is_refused_for_other_links(capsys):
+    from sfdeploy.cli.main import main
+
+    assert main(["fly", "--link", "sim", "--laps", "0.1", "--mavlink-key", "x", "--no-plot"]) == 2
+    assert capsys.readouterr().err == "error: --mavlink-key signs MAVLink; --link 'sim' is not a mavlink: link\n"

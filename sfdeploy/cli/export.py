@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
                                             f"thrust {check['hover_px4_thrust']:.4f} (MPC_THR_HOVER "
                                             f"{check['px4_hover_thrust']:.4f})")
         console.print(t)
-        console.print(f"fly it: sfdeploy fly --link mavlink:udpin:0.0.0.0:14540 --policy {out}/ --traj figure8")
+        console.print(f"fly it: sfdeploy fly --link mavlink:udpin:127.0.0.1:14540 --policy {out}/ --traj figure8")
     else:
         t.add_row("check", f"policy.ts against the network: max action difference {check['export_difference']:.1e}; "
                            f"hover {check['weight_N']:.3f} N -> motor command {check['hover_command']:.3f}")

@@ -30,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=20.0, help="seconds of a random trajectory (default 20)")
     p.add_argument("--seed", type=int, default=0, help="seed of random trajectories and simulator noise")
     p.add_argument("--link", default="sim", help="sim (default), udp://127.0.0.1:19850, radio://0/80/2M/E7E7E7E7E7, "
-                                                 "mavlink:udpin:0.0.0.0:14540")
+                                                 "mavlink:udpin:127.0.0.1:14540")
     add_vehicle_arg(p, "vehicle model: the simulated vehicle, or the calibration of a real one; "
                        "a platform bundle's vehicle.yaml when --policy has one")
     p.set_defaults(vehicle=None)  # resolved in run(): the bundle's vehicle.yaml, else the default

@@ -16,7 +16,7 @@ AIR_VEHICLE = CALIBRATION_DIR / "air.yaml"
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("px4-sim", help="run a simulated PX4 (MAVLink over UDP) for 'fly --link mavlink:...'",
                        description="A simulated PX4 that sends to the companion computer's port as PX4 SITL does "
-                                   "(fly it with: sfdeploy fly --link mavlink:udpin:0.0.0.0:PORT ...). It runs "
+                                   "(fly it with: sfdeploy fly --link mavlink:udpin:127.0.0.1:PORT ...). It runs "
                                    "until Ctrl-C or --duration and prints what happens.")
     p.add_argument("--port", type=int, default=14540, help="the companion computer's UDP port (default 14540)")
     p.add_argument("--host", default="127.0.0.1", help="the companion computer's address (default 127.0.0.1)")

@@ -1,6 +1,6 @@
 """``Px4Link``: the flight loop's link to a PX4 autopilot in offboard body-rate mode over MAVLink.
 
-connect(): opens the connection (``udpin:0.0.0.0:14540`` listens where PX4 SITL's offboard link
+connect(): opens the connection (``udpin:127.0.0.1:14540`` listens where PX4 SITL's offboard link
 sends), sends a 1 Hz HEARTBEAT as an onboard controller (system 1, component 191), waits for PX4's
 heartbeat, asks for ODOMETRY at 100 Hz (if PX4 refuses: LOCAL_POSITION_NED + ATTITUDE_QUATERNION),
 HIGHRES_IMU and SYS_STATUS, reads COM_OF_LOSS_T and THR_MDL_FAC, streams idle setpoints (zero
@@ -86,7 +86,7 @@ class _Heartbeat:
 
 
 class Px4Link(Link):
-    """A PX4 vehicle over MAVLink (``uri`` as pymavlink takes it, e.g. ``udpin:0.0.0.0:14540``)."""
+    """A PX4 vehicle over MAVLink (``uri`` as pymavlink takes it, e.g. ``udpin:127.0.0.1:14540``)."""
 
     name = "px4"
     realtime = True
