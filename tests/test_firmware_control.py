@@ -103,14 +103,14 @@ def test_priorities_hand_over_between_radio_and_high_level_commander(params):
             t[0] += 0.002
         return out
 
-    assert ticks() is None and fw.setpoint_source == "null"  # boot: the idle planner's null setpoint
+    assert ticks() is None and fw.setpoint_source == "none"  # boot: the idle planner's null setpoint
     assert fw.hl.takeoff(0, 0.5, 0.0, True, 1.0) == 0
     assert ticks() is not None and fw.setpoint_source == "high-level commander"
     fw.setpoint(Setpoint(mode_x=Mode.ABS, mode_y=Mode.ABS, mode_z=Mode.ABS, position=(0.0, 0.0, 0.3), source="position"))
     assert fw.hl.planner.state == PlanState.IDLE  # a radio setpoint stops the high-level commander
     assert ticks(10) is not None and fw.setpoint_source == "position"  # the idle planner's null (priority 1) waits
     fw.relax_priority()  # send_notify_setpoint_stop
-    assert ticks() is None and fw.setpoint_source == "null"  # handed back to the idle high-level commander: motors off
+    assert ticks() is None and fw.setpoint_source == "none"  # handed back to the idle high-level commander: motors off
     assert fw.hl.takeoff(0, 0.5, 0.0, True, 1.0) == 0 and fw.hl.takeoff(0, 0.5, 0.0, True, 1.0) == 1
     assert lines == ["HL: takeoff refused: the planner is flying, not idle"]
     fw.emergency_stop()

@@ -283,15 +283,16 @@ class SimCrazyflie:
         return time.monotonic() - self._t_boot
 
     def status_line(self) -> str:
-        """One line: vehicle time, position, motors, setpoints, thrust lock, watchdog."""
+        """One line: vehicle time, position, motors, setpoints (and what the flown one came from), thrust lock,
+        watchdog, real-time factor, the newest console line."""
         snap = self.rt.snapshot()
         p = snap.state.p[0].tolist()
         lock = "locked" if self.commander.thrust_locked else "open"
         new, self._console_shown = self.console_lines[self._console_shown:], len(self.console_lines)
         console = f"  console: {new[-1]}" + (f" (+{len(new) - 1} more)" if len(new) > 1 else "") if new else ""
         return (f"t {self.uptime():7.2f} s  pos ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) m  "
-                f"motors {float(snap.motor_command.max()):.2f}  setpoints {self.stats['setpoints']}  "
-                f"flying {self.commander.setpoint_source}  thrust {lock}  watchdog {self.commander.watchdog_state}  "
+                f"motors {float(snap.motor_command.max()):.2f}  setpoints {self.stats['setpoints']} "
+                f"(flying: {self.commander.setpoint_source})  thrust {lock}  watchdog {self.commander.watchdog_state}  "
                 f"real time x{self.realtime_factor():.2f}{self._rejected_text()}{console}")
 
     def _rejected_text(self) -> str:

@@ -53,7 +53,7 @@ class Setpoint:
     quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     thrust: float = 0.0
     velocity_body: bool = False
-    source: str = field(default="null", compare=False)  # what produced it (for the console and status line)
+    source: str = field(default="none", compare=False)  # what produced it (for the status line)
 
     def modes(self) -> tuple[Mode, ...]:
         """The per-axis modes, for detecting a change of flight mode."""
