@@ -172,9 +172,9 @@ def fly_over_peer(peer: SimCrazyflie, vehicle, controller, tmp_path: Path, cache
     gc.freeze()  # a test process holds far more objects than `sfdeploy fly`: no long collections mid-flight
     try:
         with realtime():
-            summary = fly(link, controller, make_trajectory("figure8", speed, laps=laps),
-                          FlyOptions(out_dir=tmp_path, name="flight", plot=False, **(plan or {})), safety, {"test": True},
-                          on_tick=ticks)
+            options = FlyOptions(out_dir=tmp_path, name="flight", plot=False, **(plan or {}))
+            summary = fly(link, controller, make_trajectory("figure8", speed, laps=laps), options, safety,
+                          {"test": True}, on_tick=ticks)
     finally:
         gc.unfreeze()
     return summary, link, ticks

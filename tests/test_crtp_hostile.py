@@ -2,9 +2,10 @@
 20,000 fuzzed ones, a second sender during a flight, and a worker thread that dies anyway.
 
 The fuzzed traffic is random bytes plus crafted malformed packets (too long, too short, non-finite
-setpoints and high-level commands, NaN parameter writes). Well-formed commands that would really move or
-stop the vehicle (setpoints, high-level commands, emergency stops, parameter writes) are left out of the random part: they are not
-malformed, and the lap flown afterwards needs the vehicle on the ground, unlocked only by its client.
+setpoints and high-level commands, NaN parameter writes). Well-formed commands that would really move
+or stop the vehicle (setpoints, high-level commands, emergency stops, parameter writes) are left out of
+the random part: they are not malformed, and the lap flown afterwards needs the vehicle on the ground,
+unlocked only by its client.
 """
 
 import math

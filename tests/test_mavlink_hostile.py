@@ -150,8 +150,10 @@ def test_nan_commands_and_garbage_are_counted_and_px4_sim_keeps_answering(air):
         assert peer.failure() is None and peer.status()["armed"] is False
         expected = {kind: sum(k == kind for k, _ in crafted) for kind, _ in crafted}
         assert dict(peer.worker.rejected) == expected, peer.worker.last_rejected
-        peer.report_rejections()
-        assert any(text.startswith("dropped non_finite: ") for _, text in peer.events)
+        peer.report_rejections()  # the first of each kind, with its own reason
+        texts = [text for _, text in peer.events]
+        assert any(t.startswith("dropped bad_data: Bad prefix") for t in texts)  # the last bad_data: the garbage
+        assert any(t.startswith("dropped non_finite: SET_ATTITUDE_TARGET rates (nan, 0.0, 0.0)") for t in texts)
     finally:
         companion.close()
         peer.stop()

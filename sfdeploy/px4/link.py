@@ -175,9 +175,9 @@ class Px4Link(Link):
             unsigned = self._worker.rejected["bad_signature"]
             if not unsigned:
                 raise
+            hint = "does PX4 sign with the same --mavlink-key?" if self.key else "PX4 signs: give --mavlink-key"
             raise LinkError(f"{e}; {unsigned} messages dropped for a missing or wrong MAVLink 2 signature "
-                            f"({'does PX4 sign with the same --mavlink-key?' if self.key else 'PX4 signs: give --mavlink-key'})"
-                            ) from None
+                            f"({hint})") from None
         if self._hb.autopilot != mavlink.MAV_AUTOPILOT_PX4:
             raise LinkError(f"the autopilot on {self.uri} is not PX4 (MAV_AUTOPILOT {self._hb.autopilot})")
         if self._hb.armed:
@@ -495,9 +495,10 @@ class Px4Link(Link):
         hz = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else 0.0
         out: dict = {"state_hz": hz, "mode": px4_mode_name(hb.custom_mode) if hb else "-",
                      "armed": "yes" if hb and hb.armed else "no", "clipped": self.clipped}
-        rejected = self._worker.rejected_text() if self._worker is not None else ""
-        if rejected or self.other_ids:
-            out["rejected"] = ", ".join(x for x in (rejected, f"other_ids {self.other_ids}" if self.other_ids else "") if x)
+        rejected = [self._worker.rejected_text() if self._worker is not None else "",
+                    f"other_ids {self.other_ids}" if self.other_ids else ""]
+        if any(rejected):
+            out["rejected"] = ", ".join(x for x in rejected if x)
         if sample is not None:
             out["state_age_ms"] = (time.time() - sample.t_host) * 1e3
         if self._vbat is not None:

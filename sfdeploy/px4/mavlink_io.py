@@ -120,8 +120,9 @@ class MavlinkWorker:
     address its datagram came from), and calls ``on_tick(now)`` when due; ``on_tick`` returns the
     monotonic time of its next call. Input that cannot be used is counted in :attr:`rejected` (kinds:
     ``bad_data``, ``bad_signature``, ``foreign_address``, ``handler``, and whatever the owner passes to
-    :meth:`reject`), the last reason in :attr:`last_rejected`. An exception in a queued call or in
-    ``on_tick`` ends the thread and is kept in :attr:`error` for the owner to report (:meth:`death`).
+    :meth:`reject`), the last reason of each kind in :attr:`reasons` and of all in :attr:`last_rejected`.
+    An exception in a queued call or in ``on_tick`` ends the thread and is kept in :attr:`error` for the
+    owner to report (:meth:`death`).
     """
 
     def __init__(self, conn: mavutil.mavfile, on_message: Callable[[object], None],
@@ -131,6 +132,7 @@ class MavlinkWorker:
         self.on_tick = on_tick
         self.error: BaseException | None = None
         self.rejected: collections.Counter = collections.Counter()
+        self.reasons: dict[str, str] = {}  # kind -> the last reason of that kind
         self.last_rejected = ""
         self.source: tuple[str, int] | None = None  # address of the datagram being handled (UDP)
         self._accept_from: tuple[str, int] | None = None
@@ -164,7 +166,7 @@ class MavlinkWorker:
     def reject(self, kind: str, reason: str) -> None:
         """Count one piece of input dropped as ``kind`` (the worker's own kinds, or an owner's)."""
         self.rejected[kind] += 1
-        self.last_rejected = reason
+        self.reasons[kind] = self.last_rejected = reason
 
     def rejected_text(self) -> str:
         """The rejection counts as ``kind N, kind N`` (empty if nothing was rejected)."""

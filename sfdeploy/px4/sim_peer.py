@@ -163,9 +163,9 @@ class Px4SimPeer:
 
     def report_rejections(self) -> None:
         """An event the first time each kind of input is rejected (the counts are in :meth:`status`)."""
-        for kind in set(self.worker.rejected) - self._rejected_seen:
+        for kind in sorted(set(self.worker.rejected) - self._rejected_seen):
             self._rejected_seen.add(kind)
-            self._event(f"dropped {kind}: {self.worker.last_rejected} (counted from now on)")
+            self._event(f"dropped {kind}: {self.worker.reasons[kind]} (counted from now on)")
 
     def params(self) -> dict[str, float]:
         """The PX4 parameters it answers PARAM_REQUEST_READ with."""
