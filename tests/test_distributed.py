@@ -175,7 +175,7 @@ def test_cli_nproc_2_checkpoint_flies_and_ctrl_c_stops_every_worker(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130 and err.rstrip().endswith("error: interrupted"), err
+    assert proc.returncode == 130 and err.rstrip().splitlines()[-1].startswith("error: interrupted"), err
     assert "Traceback" not in err
     deadline = time.monotonic() + 10
     while _workers_of(str(out)) and time.monotonic() < deadline:

@@ -149,11 +149,19 @@ def die_with_parent(sig: int = signal.SIGTERM) -> None:
         pass
 
 
+def interrupted(signum: int) -> KeyboardInterrupt:
+    """The KeyboardInterrupt that ends a run stopped by ``signum``, with the exit code the CLI reports
+    (``exit_code`` = 128 + signum, as :mod:`sfdeploy.cli.main` reads it: 130 Ctrl-C, 143 SIGTERM)."""
+    e = KeyboardInterrupt(signal.Signals(signum).name)
+    e.exit_code = 128 + int(signum)  # type: ignore[attr-defined]
+    return e
+
+
 def interrupt_on_sigterm() -> None:
-    """Turn SIGTERM (torchrun stopping its workers, or the parent dying) into KeyboardInterrupt, so a worker
+    """Turn SIGTERM (torchrun stopping its workers, or the parent dying) into :func:`interrupted`, so a worker
     stops the way Ctrl-C stops a one-process run."""
     def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
+        raise interrupted(signum)
 
     signal.signal(signal.SIGTERM, handler)
 
@@ -180,8 +188,8 @@ def launch(nproc: int, train_args: list[str]) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # torchrun's default for several ranks, without its warning
     try:
         run(parse_args(launch_arguments(nproc, train_args)))
-    except SignalException:
-        raise KeyboardInterrupt from None
+    except SignalException as e:  # the agent has stopped the workers
+        raise interrupted(e.sigval) from None
     except ChildFailedError as e:
         first = e.failures.get(0) or min(e.failures.items())[1]  # rank 0's exit code (3: eval failures) first
         return first.exitcode or 1
