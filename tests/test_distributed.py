@@ -139,6 +139,9 @@ def test_ranks_that_cannot_share_the_envs_are_refused_before_launch(tmp_path, ca
     assert main(["train", "-o", str(tmp_path / "x"), "--nproc", "3", "--set", "num_envs=64"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: config num_envs: 64 environments do not split into 3 ranks") and err.count("\n") == 1
+    assert main(["train", "-o", str(tmp_path / "x"), "--nproc", "0"]) == 2
+    assert capsys.readouterr().err == "error: --nproc 0: expected a positive number of ranks\n"
+    assert not (tmp_path / "x").exists()
 
 
 def _workers_of(marker: str) -> list[int]:

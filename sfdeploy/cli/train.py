@@ -75,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
     from ..train.runner import Trainer, rank_config, saved_config
 
     device = check_device(args.device)
+    if args.nproc < 1:
+        raise InputError(f"--nproc {args.nproc}: expected a positive number of ranks")
     vehicle = vehicle_from_args(args.vehicle)
     out = resolve(args.output) if args.resume else Path(args.output)
     if args.resume:

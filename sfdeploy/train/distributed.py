@@ -25,7 +25,6 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from ..errors import InputError
 
 RANK_SEED_STRIDE = 1_000_003  # rank r seeds its environments and sampling with seed + r x this
 PR_SET_PDEATHSIG = 1  # prctl option: a signal for this process when its parent dies (Linux)
@@ -183,8 +182,6 @@ def launch(nproc: int, train_args: list[str]) -> int:
     from torch.distributed.elastic.multiprocessing.errors import ChildFailedError
     from torch.distributed.run import parse_args, run
 
-    if nproc < 1:
-        raise InputError(f"--nproc {nproc}: expected a positive number of ranks")
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # torchrun's default for several ranks, without its warning
     try:
         run(parse_args(launch_arguments(nproc, train_args)))
