@@ -151,6 +151,29 @@ def test_high_level_commander_flies_go_to_and_an_uploaded_figure_eight(peer, tmp
     assert report.motors_max == 0.0
 
 
+def test_position_and_full_state_setpoints_stream_like_a_mocap_script(peer, tmp_path):
+    def stream(send, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            send()
+            time.sleep(0.02)
+
+    with realtime(), SyncCrazyflie(peer.uri, cf=Crazyflie(rw_cache=str(tmp_path))) as scf:
+        track = Track(scf.cf)
+        commander = scf.cf.commander
+        stream(lambda: commander.send_position_setpoint(0.2, -0.1, 0.4, 30.0), 2.0)
+        at_position = _near(track, (0.2, -0.1, 0.4), 0.06, peer)  # the take-off transient of the stock gains
+        turned = math.sin(math.radians(-15.0) / 2), math.cos(math.radians(-15.0) / 2)
+        stream(lambda: commander.send_full_state_setpoint((0.0, 0.0, 0.4), (0, 0, 0), (0, 0, 0),
+                                                          (0.0, 0.0, turned[0], turned[1]), 0, 0, 0), 2.0)
+        at_full_state = _near(track, (0.0, 0.0, 0.4), 0.05, peer)
+        commander.send_stop_setpoint()
+        commander.send_notify_setpoint_stop()
+    report = peer.stop()
+    print(f"position setpoint: {at_position:.3f} m off; full-state setpoint: {at_full_state:.3f} m off")
+    assert report.motors_max == 0.0 and report.stats["setpoints"] > 150
+
+
 def test_console_says_what_the_simulated_firmware_does_not_do(vehicle, tmp_path):
     peer = start_peer(vehicle)
     text: list[str] = []
