@@ -204,3 +204,12 @@ def test_link_refuses_a_vehicle_that_is_not_a_crazyflie(tmp_path):
     air = CALIBRATION_DIR / "air.yaml"  # the PX4 quadrotor
     with pytest.raises(LinkError, match="not a Crazyflie model"):
         CrazyflieLink("udp://127.0.0.1:1", load_vehicle(air), cache_dir=tmp_path)
+
+
+def test_angle_mode_yaw_is_an_absolute_yaw_without_the_rate_negation(vehicle):
+    fw, _ = _commander(vehicle, modes=(1, 1, 1))
+    fw.legacy((0.0, 0.0, 0.0), 0)
+    fw.legacy((0.0, 0.0, 30.0), 40000)  # crtp_commander_rpyt.c: attitude.yaw = wire yaw (the rate is -wire yaw)
+    _, rates = _command(fw)
+    assert fw.cascade.attitude_desired[2] == pytest.approx(math.radians(30.0))
+    assert rates[2] > 0  # turning counter-clockwise towards +30 deg

@@ -13,8 +13,8 @@ Modelled on the stock firmware (reference/CRAZYFLIE.md; crazyflie-firmware ``com
 - thrust lock: legacy setpoints give no thrust until one with thrust 0 has arrived; the
   lock closes again after a stop setpoint, an emergency stop or a watchdog shutdown;
 - legacy thrust below 1000 counts -> 0, capped at 60000 (see :mod:`.setpoint`); legacy
-  roll and pitch are rates or angles per ``flightmode.stabModeRoll/Pitch`` (0 rate,
-  1 angle); legacy yaw is always a rate (the firmware ignores ``stabModeYaw``);
+  roll, pitch and yaw are rates or angles per ``flightmode.stabModeRoll/Pitch/Yaw`` (0 rate,
+  1 angle);
 - watchdog: a setpoint older than 0.5 s -> level out (roll and pitch angle 0, yaw rate 0,
   x and y released, z and thrust kept); 2 s -> motors off;
 - the controller is the firmware PID cascade (:mod:`sfdeploy.sim.pid_cascade`), except that a
@@ -41,12 +41,13 @@ from ..frames import euler_from_quat_floats
 from ..sim.firmware_setpoint import Mode, Setpoint, null_setpoint
 from ..sim.high_level import HighLevelCommander
 from ..sim.pid_cascade import PidCascade
-from .setpoint import legacy_thrust_to_fraction, legacy_wire_to_rates, manual_wire_to_rates
+from .setpoint import legacy_thrust_to_fraction, legacy_wire_to_angles, legacy_wire_to_rates, manual_wire_to_rates
 
 WATCHDOG_LEVEL_S = 0.5
 WATCHDOG_SHUTDOWN_S = 2.0
 HL_PERIOD_S = 0.01  # RATE_HL_COMMANDER 100 Hz
 PRIORITY_DISABLE, PRIORITY_HIGHLEVEL, PRIORITY_CRTP = 0, 1, 2
+AXES = ("Roll", "Pitch", "Yaw")
 
 Vec3 = tuple[float, float, float]
 
@@ -108,12 +109,12 @@ class FirmwareCommander:
             fraction = 0.0 if self.thrust_locked or self.emergency_stopped else legacy_thrust_to_fraction(thrust_counts)
             if self.thrust_locked and thrust_counts == 0:
                 self.thrust_locked = False
-            values = legacy_wire_to_rates(wire)  # rad/s in rate mode, rad in angle mode
-            angle = [int(self._param(f"flightmode.stabMode{a}")) == 1 for a in ("Roll", "Pitch")]
-            sp = Setpoint(mode_roll=Mode.ABS if angle[0] else Mode.VELOCITY,
-                          mode_pitch=Mode.ABS if angle[1] else Mode.VELOCITY, mode_yaw=Mode.VELOCITY,
-                          attitude=(values[0] if angle[0] else 0.0, values[1] if angle[1] else 0.0, 0.0),
-                          attitude_rate=(0.0 if angle[0] else values[0], 0.0 if angle[1] else values[1], values[2]),
+            rates, angles = legacy_wire_to_rates(wire), legacy_wire_to_angles(wire)
+            angle = [int(self._param(f"flightmode.stabMode{a}")) == 1 for a in AXES]
+            modes = [Mode.ABS if a else Mode.VELOCITY for a in angle]
+            sp = Setpoint(mode_roll=modes[0], mode_pitch=modes[1], mode_yaw=modes[2],
+                          attitude=tuple(v if a else 0.0 for v, a in zip(angles, angle)),
+                          attitude_rate=tuple(0.0 if a else v for v, a in zip(rates, angle)),
                           thrust=fraction, source="legacy RPYT")
             self._set(sp, PRIORITY_CRTP)
 

@@ -86,9 +86,19 @@ def legacy_wire_to_rates(wire: tuple[float, float, float]) -> tuple[float, float
     """Firmware side: the three wire floats of a legacy setpoint -> rate targets (wx, wy, wz) rad/s FLU.
 
     The inverse of :func:`ctbr_to_legacy` followed by cflib's packing (rate mode).
-    In angle mode the same signs give attitude targets in rad (roll, pitch nose-down positive, yaw).
     """
     return tuple(float(deg_to_rad(a * c * s)) for a, c, s in zip(wire, CFLIB_WIRE_SIGNS, ARG_SIGNS))
+
+
+def legacy_wire_to_angles(wire: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Firmware side, angle mode (``flightmode.stabMode* = 1``): the wire floats -> FLU Euler targets in rad.
+
+    The firmware takes the wire roll and pitch as its attitude (its pitch is nose-up positive, so the FLU
+    pitch, nose-down positive, is the negated wire value: the rate mode's signs) and, unlike the yaw rate,
+    the wire yaw unnegated (``crtp_commander_rpyt.c``).
+    """
+    roll, pitch, _ = legacy_wire_to_rates(wire)
+    return roll, pitch, float(deg_to_rad(wire[2]))
 
 
 def manual_wire_to_rates(wire: tuple[float, float, float]) -> tuple[float, float, float]:
