@@ -20,6 +20,12 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip)
 
 
+def pytest_report_header(config) -> str:
+    """Which kernels and how many threads torch runs (.ci/run's second pass pins ATEN_CPU_CAPABILITY=avx2)."""
+    return (f"torch {torch.__version__}: {torch.backends.cpu.get_cpu_capability()} kernels, "
+            f"{torch.get_num_threads()} thread(s) in the test process")
+
+
 @pytest.fixture(scope="session")
 def vehicle():
     from sfdeploy.vehicle import load_vehicle

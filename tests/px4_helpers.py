@@ -1,4 +1,9 @@
-"""Helpers for the PX4 tests: free UDP ports and ``sfdeploy px4-sim`` / ``sfdeploy fly`` as real processes."""
+"""Helpers for the PX4 tests: free UDP ports and ``sfdeploy px4-sim`` / ``sfdeploy fly`` as real processes.
+
+Both processes run under SCHED_FIFO where the OS allows it (radio_helpers.try_realtime, as the README
+advises for a busy host), so that other jobs on a shared machine cannot hold up PX4's rate loop or the
+100 Hz flight loop; tests wait for what the flight did (its log) rather than for wall-clock time.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +17,8 @@ import sys
 import threading
 import time
 from pathlib import Path
+
+from radio_helpers import realtime, try_realtime
 
 from sfdeploy.paths import REPO_ROOT
 
@@ -37,10 +44,12 @@ class Px4SimProcess:
         self.events: list[dict] = []
         env = {**os.environ, "OMP_NUM_THREADS": "1"}
         self.proc = subprocess.Popen(sfdeploy_cmd("px4-sim", "--port", str(port), "--json", *extra),
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                                     preexec_fn=try_realtime)
         self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-        self.wait_for("px4-sim up", 60.0)
+        with realtime():  # events are read (and time-stamped by the tests) as they come
+            self._reader.start()
+        self.wait_for("px4-sim up", 180.0)  # importing torch takes a minute on an overloaded machine
 
     def _read(self) -> None:
         for line in self.proc.stdout:
@@ -90,4 +99,29 @@ def start_fly(port: int, bundle: Path, out: Path, name: str, *extra: str) -> sub
     args = ("fly", "--link", f"mavlink:udpin:127.0.0.1:{port}", "--policy", str(bundle), "--traj", "figure8",
             "--laps", "1", "--no-plot", "--stale-periods", "10", "-o", str(out), "--name", name, *extra)
     return subprocess.Popen(sfdeploy_cmd(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "OMP_NUM_THREADS": "1", "COLUMNS": "400"})
+                            env={**os.environ, "OMP_NUM_THREADS": "1", "COLUMNS": "400"}, preexec_fn=try_realtime)
+
+
+def logged_height(csv: Path) -> float:
+    """The altitude z (m) of the last complete row of a flight log being written (nan before the first)."""
+    try:
+        lines = csv.read_text().split("\n")
+    except FileNotFoundError:
+        return float("nan")
+    if len(lines) < 3:  # header, a row, and the newline that completes it
+        return float("nan")
+    return float(lines[-2].split(",")[lines[0].split(",").index("z")])
+
+
+def wait_until_up(fly_proc: subprocess.Popen, csv: Path, height: float = 0.5, timeout: float = 180.0) -> None:
+    """Wait until the log of the flight ``fly_proc`` is writing shows it ``height`` m up (the log is flushed
+    every row: the flight's own time, however long a busy machine takes to start it); if it never gets
+    there, kill it and fail with what it printed."""
+    deadline = time.monotonic() + timeout
+    while fly_proc.poll() is None and time.monotonic() < deadline:
+        if logged_height(csv) >= height:
+            return
+        time.sleep(0.02)
+    fly_proc.kill()
+    raise AssertionError(f"the flight did not reach {height} m (log at {logged_height(csv)} m); "
+                         f"fly said: {fly_proc.communicate()}")

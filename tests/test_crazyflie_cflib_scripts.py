@@ -20,6 +20,8 @@ from radio_helpers import PeerProcess, leftover_threads, realtime, start_peer
 
 from sfdeploy.sim.planner import septic
 
+pytestmark = pytest.mark.realtime  # wall-clock real time (pyproject's markers)
+
 cflib.crtp.init_drivers()
 
 FIGURE8_HALF_WIDTH = 0.3  # m: x = A sin(w t), y = A/2 sin(2 w t)

@@ -26,6 +26,8 @@ from sfdeploy.flight.safety import SafetyConfig
 from sfdeploy.logs.flight_log import read_flight_log
 from sfdeploy.types import CTBR
 
+pytestmark = pytest.mark.realtime  # wall-clock real time (pyproject's markers)
+
 PERIOD = 0.01
 
 
@@ -57,7 +59,7 @@ def _free_port() -> int:
 def _sfdeploy(*args: str, realtime: bool = False, **kw) -> subprocess.CompletedProcess:
     """Run the CLI; ``realtime``: under SCHED_FIFO where permitted (a wall-clock-paced flight, never a CPU-bound one)."""
     return subprocess.run([sys.executable, "-m", "sfdeploy.cli.main", *args], capture_output=True, text=True,
-                          timeout=120, preexec_fn=try_realtime if realtime else None, **kw)
+                          timeout=600, preexec_fn=try_realtime if realtime else None, **kw)
 
 
 def _assert_safe_stop(summary, link, peer, ticks, reason: str, stop_reaches_peer: bool = True):

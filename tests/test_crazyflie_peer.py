@@ -1,4 +1,9 @@
-"""Real cflib 0.1.34 against the simulated Crazyflie (``SimCrazyflie``) on loopback UDP."""
+"""Real cflib 0.1.34 against the simulated Crazyflie (``SimCrazyflie``) on loopback UDP.
+
+The peer's threads and each test's (cflib's) run under SCHED_FIFO where the OS allows it
+(radio_helpers.realtime), so that other jobs on a shared machine do not hold up the 500 Hz peer; the
+rate responses are measured over the peer's simulated time, not the wall clock's.
+"""
 
 import dataclasses
 import math
@@ -6,7 +11,7 @@ import time
 
 import pytest
 import torch
-from radio_helpers import leftover_threads, start_peer, wait_released
+from radio_helpers import leftover_threads, realtime, start_peer, wait_released
 
 from sfdeploy.cli.main import main
 from sfdeploy.crazyflie import params
@@ -16,10 +21,13 @@ from sfdeploy.crazyflie.tables import LOG_VARIABLES
 from sfdeploy.errors import LinkError
 from sfdeploy.types import CTBR
 
+pytestmark = pytest.mark.realtime  # wall-clock real time (pyproject's markers)
+
 
 @pytest.fixture(scope="module")
 def module_peer(vehicle):
-    p = start_peer(vehicle)
+    with realtime():  # the threads it starts inherit the policy
+        p = start_peer(vehicle)
     yield p
     p.stop()
 
@@ -29,6 +37,13 @@ def peer(module_peer):
     """The module's peer, once the previous test's client has been released."""
     wait_released(module_peer)
     return module_peer
+
+
+@pytest.fixture(autouse=True)
+def _realtime():
+    """Each test (and the cflib threads it starts) under SCHED_FIFO where permitted."""
+    with realtime():
+        yield
 
 
 def test_second_connect_uses_the_toc_cache(peer, tmp_path):
@@ -107,18 +122,25 @@ def test_firmware_push_pull_diff(peer, capsys, tmp_path):
     assert pulled.values["pid_rate.roll_kp"] == 250.0 and pulled.values["pid_rate.yaw_ki"] == pytest.approx(16.7)
 
 
+def _sim_time(peer) -> float:
+    """The peer's simulated time (s)."""
+    return peer.stats["sim_steps"] * peer.sim.dt
+
+
 def _rate_response(peer, link, rates, vehicle, duration=0.25):
-    """Hover the peer's vehicle at 1 m, command body ``rates`` (rad/s FLU) for ``duration`` s; mean true rate."""
+    """Hover the peer's vehicle at 1 m, command body ``rates`` (rad/s FLU) for ``duration`` s of the peer's
+    simulated time (however long a busy host takes for it); mean true rate over the last third."""
     peer.reset_vehicle((0.0, 0.0, 1.0), hover=True)
     time.sleep(0.01)
     cmd = CTBR(thrust=torch.tensor([vehicle.weight]), rates=torch.tensor([rates]))
     samples = []
-    t_end = time.monotonic() + duration
-    while time.monotonic() < t_end:
+    t_start, wall_end = _sim_time(peer), time.monotonic() + 60.0
+    while _sim_time(peer) - t_start < duration and time.monotonic() < wall_end:
         link.send(cmd)
         time.sleep(0.01)
-        samples.append(peer.rt.snapshot().state.w[0].clone())
-    return torch.stack(samples[-len(samples) // 3:]).mean(0), link.read_state().state.w[0]
+        samples.append((_sim_time(peer) - t_start, peer.rt.snapshot().state.w[0].clone()))
+    late = [w for t, w in samples if t >= 2 * duration / 3]
+    return torch.stack(late).mean(0), link.read_state().state.w[0]
 
 
 def test_ctbr_rate_round_trip_through_cflib_and_the_peer(peer, vehicle, tmp_path):

@@ -24,6 +24,8 @@ from sfdeploy.crazyflie import crtp
 from sfdeploy.crazyflie.sim_peer import CLIENT_TIMEOUT, MAX_DATAGRAM, SimCrazyflie
 from sfdeploy.crazyflie.tables import firmware_params
 
+pytestmark = pytest.mark.realtime  # wall-clock real time (pyproject's markers)
+
 LINK_SOURCE = bytes((crtp.header(crtp.LINKCTRL, 1),))  # "who are you": the peer answers "Bitcraze Crazyflie"
 FUZZ_COUNT = 20_000
 SHORT_PLAN = {"takeoff_time": 1.5, "hover_time": 0.5, "land_time": 1.5}  # s, around one fast lap (3.5 s)

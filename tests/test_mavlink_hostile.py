@@ -30,6 +30,8 @@ from sfdeploy.px4.sim_peer import Px4SimPeer
 from sfdeploy.trajectories import make_trajectory
 from sfdeploy.vehicle import load_vehicle
 
+pytestmark = pytest.mark.realtime  # wall-clock real time (pyproject's markers)
+
 FUZZ_COUNT = 20_000
 KEY = "correct horse battery staple"
 SHORT_PLAN = {"takeoff_time": 1.5, "hover_time": 0.5, "land_time": 1.5}  # s, around one fast lap (3.5 s)

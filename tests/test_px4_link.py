@@ -13,7 +13,8 @@ from dataclasses import replace
 
 import pytest
 import torch
-from px4_helpers import AIR, Px4SimProcess, free_udp_port, start_fly
+from px4_helpers import AIR, Px4SimProcess, free_udp_port, start_fly, wait_until_up
+from radio_helpers import realtime
 
 from sfdeploy.control import PolicyController
 from sfdeploy.errors import InputError, LinkError
@@ -26,6 +27,8 @@ from sfdeploy.px4.link import Px4Link, Px4LinkOptions
 from sfdeploy.px4.sim_peer import Px4SimConfig, Px4SimPeer
 from sfdeploy.trajectories import make_trajectory
 from sfdeploy.vehicle import load_vehicle
+
+pytestmark = pytest.mark.realtime  # wall-clock real time (pyproject's markers)
 
 
 @pytest.fixture(scope="module")
@@ -188,8 +191,9 @@ class _FailsAfterTakeoff:
 def test_exception_mid_flight_lands_and_keeps_a_complete_log(px4_sim, air, air_bundle, tmp_path):
     link = Px4Link(f"udpin:127.0.0.1:{px4_sim.port}", air)
     # a generous stale-state limit: this test is about the exception path on a busy 2-core machine
-    s = fly(link, _FailsAfterTakeoff(air_bundle), make_trajectory("figure8", "normal", laps=1),
-            FlyOptions(out_dir=tmp_path, name="bug", plot=False), SafetyConfig(stale_periods=25), {})
+    with realtime():
+        s = fly(link, _FailsAfterTakeoff(air_bundle), make_trajectory("figure8", "normal", laps=1),
+                FlyOptions(out_dir=tmp_path, name="bug", plot=False), SafetyConfig(stale_periods=25), {})
     assert not s.result.completed and "ZeroDivisionError" in s.result.reason
     assert link.stop_report == ["LAND requested: ACCEPTED"]
     px4_sim.wait_for(r"^mode LAND$", 2.0)
@@ -199,28 +203,20 @@ def test_exception_mid_flight_lands_and_keeps_a_complete_log(px4_sim, air, air_b
     assert log.meta["link"]["name"] == "px4" and log.meta["link"]["state_source"] == "ODOMETRY"
 
 
-def _wait_airborne(sim: Px4SimProcess, fly_proc, timeout: float = 40.0) -> None:
-    try:
-        sim.wait_for("^Takeoff detected", timeout)
-    except AssertionError:
-        fly_proc.kill()
-        raise AssertionError(f"no take-off; fly said: {fly_proc.communicate()}") from None
-    time.sleep(1.5)  # climbing through ~0.5 m
-
-
 def test_frozen_process_px4_falls_back_and_we_report_it(px4_sim, air_bundle, tmp_path):
     proc = start_fly(px4_sim.port, air_bundle, tmp_path, "frozen")
-    _wait_airborne(px4_sim, proc)
+    wait_until_up(proc, tmp_path / "frozen" / "flight.csv")
     proc.send_signal(signal.SIGSTOP)
     frozen_at = time.monotonic()
     try:
-        failsafe = px4_sim.wait_for("^Failsafe: no offboard", 5.0)  # (the events say why if it does not come)
+        with realtime():
+            failsafe = px4_sim.wait_for("^Failsafe: no offboard", 5.0)  # (the events say why if it does not come)
         waited = time.monotonic() - frozen_at
         assert 0.9 < waited < 2.5  # COM_OF_LOSS_T 1 s after the last setpoint
         time.sleep(0.3)
     finally:
         proc.send_signal(signal.SIGCONT)
-    out, err = proc.communicate(timeout=20)
+    out, err = proc.communicate(timeout=60)
     assert proc.returncode == 3, (out, err)
     assert "flight stopped: link error: the control loop stalled for" in out and "COM_OF_LOSS_T 1 s" in out, out
     log = read_flight_log(tmp_path / "frozen" / "flight.csv")
@@ -236,8 +232,9 @@ def test_figure8_lap_through_px4_sim_beside_the_in_process_link(px4_sim, air, ai
     periods so that a busy 2-core machine (the simulated PX4 falling behind real time) does not stop it.
     """
     link = Px4Link(f"udpin:127.0.0.1:{px4_sim.port}", air)
-    s = fly(link, PolicyController(load_policy(air_bundle)), make_trajectory("figure8", "normal", laps=1),
-            FlyOptions(out_dir=tmp_path, name="px4", plot=False), SafetyConfig(stale_periods=10), {})
+    with realtime():
+        s = fly(link, PolicyController(load_policy(air_bundle)), make_trajectory("figure8", "normal", laps=1),
+                FlyOptions(out_dir=tmp_path, name="px4", plot=False), SafetyConfig(stale_periods=10), {})
     assert s.result.completed, s.result.reason
     assert not s.metrics.failed and s.result.stats.summary()["period_p50_ms"] == pytest.approx(10.0, abs=1.0)
     sim = json.loads(_run_cli(["fly", "--policy", str(air_bundle), "--traj", "figure8", "--laps", "1",

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from px4_helpers import AIR, Px4SimProcess, free_udp_port, sfdeploy_cmd, start_fly
-from radio_helpers import PeerProcess
+from px4_helpers import AIR, Px4SimProcess, free_udp_port, sfdeploy_cmd, start_fly, wait_until_up
+from radio_helpers import PeerProcess, try_realtime
 
 from sfdeploy.errors import InputError
 from sfdeploy.flight.interrupts import OperatorStop, StopSignals
@@ -28,6 +28,8 @@ from sfdeploy.flight.session import FlyOptions, fly
 from sfdeploy.logs import read_flight_log
 from sfdeploy.px4.link import Px4Link
 from sfdeploy.trajectories import Trajectory, make_trajectory
+
+pytestmark = pytest.mark.realtime  # wall-clock real time (pyproject's markers)
 
 PERIOD = 0.01
 CASES = {"SIGINT": (signal.SIGINT,), "double SIGINT": (signal.SIGINT, signal.SIGINT),
@@ -84,15 +86,15 @@ def test_crazyflie_signal_mid_flight_stops_and_completes_the_log(case, peer, tmp
     # a generous stale-state limit: this test is about the signal, on a busy 2-core machine
     fly = subprocess.Popen(sfdeploy_cmd("fly", "--link", peer.uri, "--laps", "1", "--no-plot", "--stale-periods", "25",
                                         "-o", str(tmp_path), "--name", "sig"),
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=try_realtime,
                            env={**ENV, "SFDEPLOY_CACHE": str(tmp_path / "cache")})
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 180  # starting Python and torch takes a minute on an overloaded machine
     while _rows(csv) < 80 and fly.poll() is None and time.monotonic() < deadline:  # 0.8 s into the take-off
         time.sleep(0.01)
     assert fly.poll() is None, fly.communicate()
     sent_at = time.time()
     _signal(fly, signums)
-    out, err = fly.communicate(timeout=30)
+    out, err = fly.communicate(timeout=60)
     seen = peer.report()
     assert fly.returncode == 128 + signums[0], (out, err)
     assert f"flight stopped: {_reason(signums[0])}" in out, out
@@ -130,13 +132,13 @@ def test_px4_signal_mid_flight_lands_and_completes_the_log(case, px4_sim, air_bu
     start = len(px4_sim.events)
     fly = start_fly(px4_sim.port, air_bundle, tmp_path, "sig")
     try:
-        took_off = _wait_event(px4_sim, "^Takeoff detected", start, 60)
+        took_off = _wait_event(px4_sim, "^Takeoff detected", start, 180)
     except AssertionError:
         fly.kill()
         raise AssertionError(f"no take-off; fly said: {fly.communicate()}") from None
-    time.sleep(1.5)  # climbing through ~0.5 m
+    wait_until_up(fly, tmp_path / "sig" / "flight.csv")
     _signal(fly, signums)
-    out, err = fly.communicate(timeout=30)
+    out, err = fly.communicate(timeout=60)
     assert fly.returncode == 128 + signums[0], (out, err)
     assert f"flight stopped: {_reason(signums[0])}" in out, out
     assert "LAND requested: ACCEPTED" in err, err
