@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime
 import os
 import platform
+import time
 from pathlib import Path
 
 import torch
@@ -28,6 +29,46 @@ def machine_line(threads: int) -> str:
     load = os.getloadavg()[0]
     return (f"{datetime.date.today().isoformat()}, {os.cpu_count()}-core {cpu_name()}, torch {torch.__version__}, "
             f"{threads} thread{'s' if threads != 1 else ''}, load average {load:.1f} when it started")
+
+
+BUSY_CORES = 0.25
+"""Other processes taking more than this many cores during a measurement make it 'busy' in the tables."""
+
+
+def _busy_cpu_s() -> float:
+    """CPU seconds all processes have spent busy since boot (/proc/stat: user, nice, system, irq, softirq, steal)."""
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
+    user, nice, system, _idle, _iowait, irq, softirq, steal = (int(x) for x in fields[:8])
+    return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
+
+
+class OtherLoad:
+    """The CPU other processes took while a block ran, in cores (busy CPU time of the machine minus this
+    process's own, per wall-clock second); nan where /proc/stat is missing::
+
+        with OtherLoad() as load:
+            work()
+        load.cores
+    """
+
+    def __enter__(self) -> "OtherLoad":
+        self.cores = float("nan")
+        try:
+            self._busy = _busy_cpu_s()
+        except (OSError, ValueError):
+            self._busy = None
+        self._own, self._wall = time.process_time(), time.perf_counter()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        wall = time.perf_counter() - self._wall
+        if self._busy is not None and wall > 0:
+            others = _busy_cpu_s() - self._busy - (time.process_time() - self._own)
+            self.cores = max(0.0, others / wall)
+
+    @property
+    def busy(self) -> bool:
+        return self.cores > BUSY_CORES
 
 
 def write_section(section: str, body: str) -> Path:

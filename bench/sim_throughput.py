@@ -2,11 +2,15 @@
 
 For each batch size, sfdeploy's ``Simulator.step`` (eager, and with ``compile=True``) and l2f's
 ``vectorN.step`` (N = the batch, where l2f ships that module: 1 ... 8192) are timed in the same
-run, interleaved window by window; each entry is the best of ``--repeats`` windows (the least
-disturbed one: other jobs share the machine). One step is one 10 ms control period on both sides:
-sfdeploy runs the Crazyflie rate PID + mixer, first-order motors and one semi-implicit Euler step
-(physics_substeps=1, 100 Hz rate loop, the SimpleFlight setting) with ground contact; l2f integrates
-its multirotor model (motor speeds in the state) with one RK4 step and shifts its action history.
+run in rounds: one window of each contender after the other. Every window records the CPU time
+other processes took meanwhile (benchdoc.OtherLoad); an entry is the round in which they took the
+least (all contenders of a row from the same round, so the ratios compare like with like), and a
+row is marked busy when even that round had other processes taking more than benchdoc.BUSY_CORES.
+One step is one 10 ms control period on both sides: sfdeploy runs the Crazyflie rate PID + mixer,
+first-order motors and one semi-implicit Euler step (physics_substeps=1, 100 Hz rate loop, the
+SimpleFlight setting) with ground contact; l2f integrates its multirotor model (motor speeds in the
+state) with one RK4 step and shifts its action history. The second table is at equal physics work:
+sfdeploy with physics_substeps=4 (four evaluations of the dynamics per step, as RK4 makes).
 
     python bench/sim_throughput.py [--threads 1] [--batches 1,1024,4096,16384] [--repeats 15] [--no-compile] [--write]
 """
@@ -33,7 +37,7 @@ os.environ.setdefault("OMP_NUM_THREADS", str(_threads()))
 
 import torch  # noqa: E402
 
-from benchdoc import machine_line, write_section  # noqa: E402
+from benchdoc import BUSY_CORES, OtherLoad, machine_line, write_section  # noqa: E402
 
 SECTION = "## Simulator throughput"
 
@@ -41,10 +45,10 @@ SECTION = "## Simulator throughput"
 class Ours:
     """sfdeploy's simulator holding a hover."""
 
-    def __init__(self, vehicle, batch: int, compile: bool):
+    def __init__(self, vehicle, batch: int, compile: bool, physics_substeps: int = 1):
         from sfdeploy.sim import Simulator
 
-        self.sim = Simulator(vehicle, batch, compile=compile)
+        self.sim = Simulator(vehicle, batch, compile=compile, physics_substeps=physics_substeps)
         self.thrust = torch.full((batch,), vehicle.hover_command())
         self.rates = torch.zeros(batch, 3)
         t0 = time.perf_counter()
@@ -91,23 +95,29 @@ def l2f_module(batch: int):
     return getattr(l2f, f"vector{batch}", None)
 
 
-def measure(contenders: dict, repeats: int, window_s: float) -> dict[str, float]:
-    """Best seconds per step of each contender, windows interleaved across contenders."""
+def measure(contenders: dict, repeats: int, window_s: float) -> tuple[dict[str, float], float]:
+    """Seconds per step of each contender in the least disturbed of ``repeats`` rounds (one window of each
+    contender per round), and the cores other processes took in that round (the most of its windows)."""
     n = {}
     for name, c in contenders.items():
         c.step()
         t0 = time.perf_counter()
         c.step()
         n[name] = max(3, int(window_s / max(time.perf_counter() - t0, 1e-7)))
-    best = {name: float("inf") for name in contenders}
+    best: tuple[float, dict[str, float]] = (float("inf"), {})
     for _ in range(repeats):
+        times, others = {}, 0.0
         for name, c in contenders.items():
             c.refresh()
-            t0 = time.perf_counter()
-            for _ in range(n[name]):
-                c.step()
-            best[name] = min(best[name], (time.perf_counter() - t0) / n[name])
-    return best
+            with OtherLoad() as load:
+                t0 = time.perf_counter()
+                for _ in range(n[name]):
+                    c.step()
+                times[name] = (time.perf_counter() - t0) / n[name]
+            others = max(others, load.cores)
+        if others < best[0] or not best[1]:
+            best = (others, times)
+    return best[1], best[0]
 
 
 def fmt_rate(batch: int, s: float | None) -> str:
@@ -119,11 +129,23 @@ def fmt_ratio(ref_s: float | None, ours_s: float | None) -> str:
     return "n/a" if ref_s is None or ours_s is None else f"{ref_s / ours_s:.2f}x"
 
 
+def _row(batch: int, best: dict[str, float], others: float, ours: tuple[str, str]) -> tuple:
+    eager, compiled, ref = best[ours[0]], best.get(ours[1]), best.get("l2f")
+    return (batch, fmt_rate(batch, eager), fmt_rate(batch, compiled), fmt_rate(batch, ref), fmt_ratio(ref, eager),
+            fmt_ratio(ref, compiled), f"{others:.2f}" + (" busy" if others > BUSY_CORES else ""))
+
+
+def _print_row(row: tuple) -> None:
+    print(f"{row[0]:>6}  {row[1]:>22}  {row[2]:>22}  {row[3]:>22}  {row[4]:>9}  {row[5]:>12}  {row[6]:>10}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1, help="torch and OpenMP threads (default 1)")
     ap.add_argument("--batches", default="1,1024,4096,16384")
-    ap.add_argument("--repeats", type=int, default=15, help="timed windows per entry; the best counts")
+    ap.add_argument("--equal-work-batches", default="1024,4096",
+                    help="batches of the equal-physics-work table (sfdeploy at 4 substeps beside l2f's RK4)")
+    ap.add_argument("--repeats", type=int, default=15, help="rounds per row; the least disturbed counts")
     ap.add_argument("--window", type=float, default=0.1, help="seconds per timed window")
     ap.add_argument("--no-compile", action="store_true", help="leave out compile=True")
     ap.add_argument("--write", action="store_true", help="write the table into docs/benchmarks.md")
@@ -134,38 +156,48 @@ def main() -> None:
 
     vehicle = load_vehicle(DEFAULT_VEHICLE)
     header = machine_line(args.threads)
-    rows, compile_s = [], {}
+    rows, equal_rows, compile_s = [], [], {}
     print(header)
     print(f"{'batch':>6}  {'sfdeploy eager':>22}  {'sfdeploy compiled':>22}  {'l2f':>22}  {'eager/l2f':>9}  "
-          f"{'compiled/l2f':>12}")
-    for batch in (int(b) for b in args.batches.split(",")):
-        contenders = {"eager": Ours(vehicle, batch, compile=False)}
-        if not args.no_compile:
-            contenders["compiled"] = Ours(vehicle, batch, compile=True)
-            compile_s[batch] = contenders["compiled"].first_step_s
-        module = l2f_module(batch)
-        if module is not None:
-            contenders["l2f"] = L2f(module)
-        best = measure(contenders, args.repeats, args.window)
-        eager, compiled, ref = best["eager"], best.get("compiled"), best.get("l2f")
-        row = (batch, fmt_rate(batch, eager), fmt_rate(batch, compiled), fmt_rate(batch, ref), fmt_ratio(ref, eager),
-               fmt_ratio(ref, compiled))
-        rows.append(row)
-        print(f"{row[0]:>6}  {row[1]:>22}  {row[2]:>22}  {row[3]:>22}  {row[4]:>9}  {row[5]:>12}", flush=True)
+          f"{'compiled/l2f':>12}  {'others':>10}")
+    tables = ((rows, [int(b) for b in args.batches.split(",")], 1),
+              (equal_rows, [int(b) for b in args.equal_work_batches.split(",") if b], 4))
+    for out, batches, substeps in tables:
+        if substeps != 1 and batches:
+            print(f"equal physics work: sfdeploy at physics_substeps={substeps}")
+        for batch in batches:
+            contenders = {"eager": Ours(vehicle, batch, compile=False, physics_substeps=substeps)}
+            if not args.no_compile:
+                contenders["compiled"] = Ours(vehicle, batch, compile=True, physics_substeps=substeps)
+                if substeps == 1:
+                    compile_s[batch] = contenders["compiled"].first_step_s
+            module = l2f_module(batch)
+            if module is not None:
+                contenders["l2f"] = L2f(module)
+            best, others = measure(contenders, args.repeats, args.window)
+            out.append(_row(batch, best, others, ("eager", "compiled")))
+            _print_row(out[-1])
     if compile_s:
         print("compile=True first step (trace + inductor):", ", ".join(f"batch {b}: {s:.0f} s" for b, s in compile_s.items()))
     if args.write:
-        table = ["| batch | sfdeploy eager | sfdeploy compiled | l2f | eager / l2f | compiled / l2f |",
-                 "|---:|---:|---:|---:|---:|---:|"] + ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+        head = ["| batch | sfdeploy eager | sfdeploy compiled | l2f | eager / l2f | compiled / l2f | others (cores) |",
+                "|---:|---:|---:|---:|---:|---:|---:|"]
+        table = head + ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+        equal = head + ["| " + " | ".join(str(c) for c in r) + " |" for r in equal_rows]
         compile_note = ("" if not compile_s else "First `compile=True` step (tracing + inductor, once per "
                         "simulator): " + ", ".join(f"batch {b} {s:.0f} s" for b, s in compile_s.items()) + ". ")
         body = "\n".join([
             SECTION, "",
             f"`python bench/sim_throughput.py --write`: {header}. Env-steps per second (and time per "
-            f"`step`) of one 10 ms control period, best of {args.repeats} interleaved windows of about "
-            f"{args.window:g} s per entry (the best window is the least disturbed one when other jobs share the "
-            "cores).", "",
+            f"`step`) of one 10 ms control period. Each row is timed in {args.repeats} rounds of one window of about "
+            f"{args.window:g} s per contender; the row shows the round during which other processes took the least "
+            f"CPU ('others', in cores, the most of the round's windows; 'busy' above {BUSY_CORES:g}: then all its "
+            "numbers are lower than on a quiet machine, the ratios less so since the contenders shared the round).",
+            "",
             *table, "",
+            "At equal physics work: sfdeploy with `physics_substeps=4` (its dynamics evaluated four times per 10 ms "
+            "step, as l2f's RK4 evaluates its own), the same rounds:", "",
+            *equal, "",
             "What a step is: sfdeploy runs the Crazyflie rate PID and mixer, first-order motors and one "
             "semi-implicit Euler step (100 Hz rate loop, `physics_substeps=1`, the SimpleFlight setting) with "
             "ground contact; l2f (`pip show l2f`, vectorN modules up to 8192) integrates its multirotor model "

@@ -13,7 +13,7 @@ import time
 
 import torch
 
-from benchdoc import DOC, machine_line, write_section
+from benchdoc import BUSY_CORES, DOC, OtherLoad, machine_line, write_section
 from sfdeploy.paths import DEFAULT_VEHICLE
 from sfdeploy.train.config import load_config
 from sfdeploy.train.runner import Trainer
@@ -22,20 +22,26 @@ from sfdeploy.vehicle import load_vehicle
 SECTION = "## Training throughput"
 
 
-def measure(n_envs: int, width: int, steps: int, repeats: int) -> dict:
-    """Best-of-``repeats`` rollout and update frames/s, and the rollout's parts in ms per step."""
+def measure(n_envs: int, width: int, steps: int, repeats: int, threads: int) -> dict:
+    """Rollout and update frames/s of the least disturbed of ``repeats`` iterations (the one during which other
+    processes took the least CPU; ``others`` cores), and the rollout's parts in ms per step, on ``threads``
+    torch threads (the training config's, which the Trainer sets)."""
     cfg = load_config(None, [f"num_envs={n_envs}", f"rollout_steps={steps}", f"actor_hidden=[{width},{width},{width}]",
-                             f"critic_hidden=[{width},{width},{width}]", "eval_every=0", "final_eval=false"])
+                             f"critic_hidden=[{width},{width},{width}]", "eval_every=0", "final_eval=false",
+                             f"threads={threads}"])
     tr = Trainer(load_vehicle(DEFAULT_VEHICLE), cfg, "/tmp/sfdeploy_bench_train")
+    assert torch.get_num_threads() == threads, (torch.get_num_threads(), threads)
     frames = n_envs * steps
-    best_r = best_u = float("inf")
+    best = (float("inf"), float("inf"), float("inf"))  # (others' cores, rollout s, update s)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        batch, _ = tr.rollout()
-        t1 = time.perf_counter()
-        tr.ppo.update(batch)
-        t2 = time.perf_counter()
-        best_r, best_u = min(best_r, t1 - t0), min(best_u, t2 - t1)
+        with OtherLoad() as load:
+            t0 = time.perf_counter()
+            batch, _ = tr.rollout()
+            t1 = time.perf_counter()
+            tr.ppo.update(batch)
+            t2 = time.perf_counter()
+        best = min(best, (load.cores, t1 - t0, t2 - t1))
+    others, best_r, best_u = best
     env, parts = tr.env, {}
     with torch.no_grad():
         obs, _ = env.observations()
@@ -51,7 +57,8 @@ def measure(n_envs: int, width: int, steps: int, repeats: int) -> dict:
             for _ in range(10):
                 fn()
             parts[name] = (time.perf_counter() - t) / 10 * 1e3
-    return {"rollout": frames / best_r, "update": frames / best_u, "total": frames / (best_r + best_u), "parts": parts}
+    return {"rollout": frames / best_r, "update": frames / best_u, "total": frames / (best_r + best_u), "parts": parts,
+            "others": others}
 
 
 def main() -> None:
@@ -63,25 +70,28 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--write", action="store_true", help="write the table to docs/benchmarks.md")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads)  # (each Trainer sets it again from its config)
     lines = [SECTION, "",
              f"`python bench/train_throughput.py --threads {args.threads}`: {machine_line(torch.get_num_threads())}. "
              "One iteration = rollout "
              f"of {args.steps} steps of every env (simulator, observation, reward, resets, actor sampling) + PPO update "
-             "(critic values, GAE, 4 epochs x 16 minibatches, actor and critic). Best of "
-             f"{args.repeats}. The last four columns are ms per call at that batch size.", "",
+             "(critic values, GAE, 4 epochs x 16 minibatches, actor and critic). Of "
+             f"{args.repeats} iterations the one during which other processes took the least CPU counts; 'others' "
+             f"is that CPU in cores (busy: over {BUSY_CORES:g}, the row is slower than on a quiet machine). The "
+             "sim ... env step columns are ms per call at that batch size.", "",
              "| networks | envs | rollout frames/s | update frames/s | iteration frames/s | sim step ms | "
-             "observation ms | actor sample ms | env step ms |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "observation ms | actor sample ms | env step ms | others (cores) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for line in lines:
         print(line, flush=True)
     for w in (int(x) for x in args.widths.split(",")):
         for n in (int(x) for x in args.envs.split(",")):
-            r = measure(n, w, args.steps, args.repeats)
+            r = measure(n, w, args.steps, args.repeats, args.threads)
             p = r["parts"]
+            busy = " busy" if r["others"] > BUSY_CORES else ""
             lines.append(f"| {w}x3 | {n} | {r['rollout']:,.0f} | {r['update']:,.0f} | {r['total']:,.0f} | "
                          f"{p['simulator step']:.2f} | {p['observation']:.2f} | {p['actor sample']:.2f} | "
-                         f"{p['env step (sim + reward + resets)']:.2f} |")
+                         f"{p['env step (sim + reward + resets)']:.2f} | {r['others']:.2f}{busy} |")
             print(lines[-1], flush=True)
     if args.write:
         write_section(SECTION, "\n".join(lines))
