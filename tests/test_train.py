@@ -99,7 +99,7 @@ def test_config_yaml_and_defaults(tmp_path):
     cfg = load_config(f, ["ppo.epochs=2"])
     assert (cfg.num_envs, cfg.ppo.lr, cfg.ppo.epochs, cfg.dr) == (64, 1e-3, 2, {"k_f": [0.7, 1.3]})
     f.write_text("num_envs: [1\n")
-    with pytest.raises(InputError, match="not valid YAML"):
+    with pytest.raises(InputError, match="malformed YAML"):
         load_config(f)
 
 

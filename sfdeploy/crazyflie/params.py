@@ -23,10 +23,11 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
 
 from ..errors import InputError, LinkError
+from ..input_files import load_yaml
 from ..paths import FIRMWARE_PARAMS_DIR, display, resolve
+from ..validation import short
 from . import crtp
 
 PARAM_LIMITS: dict[str, tuple[float, float]] = {
@@ -92,10 +93,7 @@ def load_param_set(name_or_path: str) -> ParamSet:
         raise InputError(f"parameter set {name_or_path!r}: {display(path)} not found "
                          f"(available: {', '.join(available_sets()) or 'none'})")
     where = display(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise InputError(f"{where}: not valid YAML ({str(e).splitlines()[0]})") from None
+    doc = load_yaml(path, where)
     if not isinstance(doc, dict) or not isinstance(doc.get("params"), dict) or not doc["params"]:
         raise InputError(f"{where}: expected a mapping with a non-empty 'params' mapping of group.name: value")
     unknown = set(doc) - {"description", "params"}
@@ -104,10 +102,10 @@ def load_param_set(name_or_path: str) -> ParamSet:
     problems, values = [], {}
     for name, value in doc["params"].items():
         if not isinstance(name, str) or name.count(".") != 1 or not all(name.split(".")):
-            problems.append(f"{name!r}: expected a name group.name")
+            problems.append(f"{short(name)}: expected a name group.name")
             continue
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            problems.append(f"{name}: {value!r} is not a finite number")
+            problems.append(f"{name}: {short(value)} is not a finite number")
             continue
         rng = limit_for(name)
         if rng is not None and not rng[0] <= value <= rng[1]:
@@ -115,7 +113,8 @@ def load_param_set(name_or_path: str) -> ParamSet:
             continue
         values[name] = value
     if problems:
-        raise InputError(f"{where}: " + "; ".join(problems))
+        more = f"; and {len(problems) - 5} more" if len(problems) > 5 else ""
+        raise InputError(f"{where}: " + "; ".join(problems[:5]) + more)
     return ParamSet(path.stem, path, str(doc.get("description", "")), values)
 
 

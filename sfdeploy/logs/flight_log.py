@@ -22,6 +22,7 @@ import numpy as np
 import yaml
 
 from ..errors import InputError
+from ..input_files import load_yaml
 from .csv_text import open_csv
 
 REQUIRED_COLUMNS = (
@@ -31,6 +32,41 @@ REQUIRED_COLUMNS = (
 OPTIONAL_COLUMNS = (
     "t_host", "t_vehicle", "m1", "m2", "m3", "m4", "rpm1", "rpm2", "rpm3", "rpm4", "vbat", "ax", "ay", "az",
 )
+
+
+COLUMN_LIMITS: dict[str, float] = {
+    "t": 1e7, "t_host": 1e11, "t_vehicle": 1e10,  # s
+    **dict.fromkeys(("x", "y", "z", "ref_x", "ref_y", "ref_z"), 1e4),  # m
+    **dict.fromkeys(("vx", "vy", "vz"), 1e3),  # m/s
+    **dict.fromkeys(("qw", "qx", "qy", "qz"), 10.0),
+    **dict.fromkeys(("wx", "wy", "wz", "cmd_wx", "cmd_wy", "cmd_wz"), 1e3),  # rad/s
+    "cmd_thrust": 1e4,  # N
+    **dict.fromkeys(("m1", "m2", "m3", "m4"), 10.0),  # command fraction (0..1 when valid)
+    **dict.fromkeys(("rpm1", "rpm2", "rpm3", "rpm4"), 1e6),  # rpm
+    "vbat": 1e3,  # V
+    **dict.fromkeys(("ax", "ay", "az"), 1e5),  # m/s^2
+}
+"""Largest plausible |value| of each column (beyond it a value is a corrupt cell, not a measurement). Empty cells
+(NaN) are allowed except in ``t``; an infinite value or one beyond its limit is refused by :func:`check_values`."""
+
+
+def check_values(columns: dict[str, np.ndarray], where: str, row: str = "line", first: int = 2) -> None:
+    """Refuse a log whose time column is not finite or any value is beyond :data:`COLUMN_LIMITS`; errors name the
+    ``row`` ("line", "record") numbered from ``first``."""
+    t = columns["t"]
+    if not np.isfinite(t).all():
+        i = int(np.argmax(~np.isfinite(t)))
+        raise InputError(f"{where}: {row} {i + first}, column 't': {t[i]} is not a time")
+    for name, x in columns.items():
+        limit = COLUMN_LIMITS.get(name)
+        if limit is None:
+            continue
+        with np.errstate(invalid="ignore"):
+            bad = np.abs(x) > limit
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise InputError(f"{where}: {row} {i + first}, column {name!r}: {x[i]:g} is beyond the plausible "
+                             f"|{name}| <= {limit:g}")
 
 
 def sidecar_path(csv_path: str | Path) -> Path:
@@ -166,10 +202,12 @@ def read_flight_log(path: str | Path) -> FlightLog:
     meta = {}
     side = sidecar_path(p)
     if side.is_file():
-        try:
-            meta = yaml.safe_load(side.read_text()) or {}
-        except yaml.YAMLError:
-            raise InputError(f"flight log {p}: sidecar {side.name} is malformed YAML") from None
+        where = f"flight log {p}: sidecar {side.name}"
+        meta = load_yaml(side, where)
+        meta = {} if meta is None else meta
+        if not isinstance(meta, dict):
+            raise InputError(f"{where}: expected a YAML mapping, not {type(meta).__name__}")
     meta["truncated_rows"] = truncated
     cols = {h: data[:, j] for j, h in enumerate(header) if not (h in OPTIONAL_COLUMNS and np.isnan(data[:, j]).all())}
+    check_values(cols, f"flight log {p}")
     return FlightLog(columns=cols, meta=meta, path=p)

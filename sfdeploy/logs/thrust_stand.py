@@ -34,6 +34,10 @@ TARGET_UNITS: dict[str, dict[str, object]] = {
     **{f"torque_{a}": {"Nm": _IDENTITY} for a in "xyz"},
 }
 """Mapping targets -> accepted units (first = default) -> conversion to SI (None: already SI)."""
+TARGET_LIMITS = {"time": 1e7, "thrust": 1e4, "pwm": 10.0, "thrust_cmd": 10.0, "vbat": 1e3, "rpm": 2e5,
+                 **{f"torque_{a}": 1e3 for a in "xyz"}}
+"""Largest plausible |value| of each target in SI units (s, N, command fraction, V, rad/s, N m): beyond it a cell
+is corrupt, and a fit on it would overflow."""
 
 # auto-detected header names (lower case, no spaces) -> (target, unit)
 _KNOWN_HEADERS = {
@@ -169,6 +173,11 @@ def read_thrust_stand(path: str | Path, columns: str | dict | None = None,
             raise InputError(f"{where}: line {bad + 2}, column {col!r}: {rows[bad][j].strip()!r} is not a finite number")
         conv = TARGET_UNITS[target][unit]
         values[target] = conv(x) if conv is not None else x
+        beyond = np.abs(values[target]) > TARGET_LIMITS[target.rstrip("1234")]
+        if beyond.any():
+            bad = int(np.argmax(beyond))
+            raise InputError(f"{where}: line {bad + 2}, column {col!r}: {rows[bad][j].strip()[:40]!r} is beyond the "
+                             f"plausible |{target}| <= {TARGET_LIMITS[target.rstrip('1234')]:g} (SI units)")
     rotors = tuple(i for i in range(1, 5) if f"rpm{i}" in values)
     torque = np.stack([values[f"torque_{a}"] for a in "xyz"], axis=-1) if all(
         f"torque_{a}" in values for a in "xyz") else None

@@ -23,12 +23,14 @@ import numpy as np
 
 from ..errors import InputError
 from ..units import deg_to_rad, g_to_mps2, millivolts_to_volts, pwm_to_fraction
-from .flight_log import REQUIRED_COLUMNS, FlightLog
+from .flight_log import REQUIRED_COLUMNS, FlightLog, check_values
 
 MAGIC = 0xBC
 VERSIONS = (1, 2)
 _STRUCT_CHARS = "bBhHiIqQefd?"
 _TIMESTAMP = {1: ("<I", 1e-3), 2: ("<Q", 1e-6)}  # struct format, seconds per tick
+
+USD_MAX_BYTES = 64 * 2**20  # about 9 minutes of a 1 kHz log of 30 floats; decoding holds every record in memory
 
 STATE_EVENT = "fixedFrequency"
 """The event type holding the periodically logged state (the flight log's rows)."""
@@ -134,6 +136,9 @@ def read_usd(path: str | Path) -> UsdLog:
     where = f"uSD log {p}"
     if not p.is_file():
         raise InputError(f"{where}: not found")
+    if p.stat().st_size > USD_MAX_BYTES:
+        raise InputError(f"{where}: {p.stat().st_size / 2**20:.0f} MiB is larger than the {USD_MAX_BYTES // 2**20} MiB "
+                         "limit")
     buf = p.read_bytes()
     if not buf:
         raise InputError(f"{where}: empty file")
@@ -247,6 +252,7 @@ def usd_to_flight_log(usd: UsdLog) -> FlightLog:
         "rotor_directions": list(CRAZYFLIE_MOTOR_DIRECTIONS),
         "truncated_rows": 0,
     }
+    check_values(cols, where, "record", 1)
     ordered = {c: cols[c] for c in ("t", *REQUIRED_COLUMNS[1:]) if c in cols}
     ordered.update({c: v for c, v in cols.items() if c not in ordered})
     return FlightLog(columns=ordered, meta=meta, path=usd.path)

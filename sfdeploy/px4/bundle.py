@@ -19,6 +19,7 @@ import yaml
 
 from ..control import PolicyController
 from ..errors import InputError
+from ..input_files import load_yaml
 from ..policy import LoadedPolicy, PolicyMetadata, load_policy
 from ..policy.export import export_vehicle_bundle
 from ..policy.network import Actor
@@ -46,10 +47,7 @@ def load_bundle_thrust(bundle: str | Path) -> Px4Thrust:
     f = Path(bundle) / THRUST_FILE
     if not f.is_file():
         raise InputError(f"bundle {bundle}: no {THRUST_FILE} (export it with 'sfdeploy export --platform air')")
-    try:
-        return Px4Thrust.from_dict(yaml.safe_load(f.read_text()), field=str(f))
-    except yaml.YAMLError:
-        raise InputError(f"{f}: malformed YAML") from None
+    return Px4Thrust.from_dict(load_yaml(f, str(f)), field=str(f))
 
 
 def check_bundle(bundle: str | Path, samples: int = 256, seed: int = 0) -> dict:

@@ -29,6 +29,7 @@ from typing import ClassVar
 import torch
 
 from ..errors import InputError
+from ..validation import short
 
 
 @dataclass(frozen=True)
@@ -123,12 +124,12 @@ def _check_param(effect: str, key: str, spec: Param, value) -> float | tuple[flo
     name = f"{effect}.{key}"
     if spec.size == 1:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise InputError(f"{name}: expected a number in {spec.unit}, got {value!r}")
+            raise InputError(f"{name}: expected a number in {spec.unit}, got {short(value)}")
         if not spec.lo <= value <= spec.hi:
             raise InputError(f"{name}: {value} {spec.unit} is outside {spec.lo}..{spec.hi} {spec.unit}")
         return float(value)
     if not isinstance(value, (list, tuple)) or len(value) != spec.size:
-        raise InputError(f"{name}: expected {spec.size} numbers in {spec.unit}, got {value!r}")
+        raise InputError(f"{name}: expected {spec.size} numbers in {spec.unit}, got {short(value)}")
     return tuple(_check_param(effect, f"{key}[{i}]", Param(0.0, spec.lo, spec.hi, spec.unit), v)
                  for i, v in enumerate(value))
 
@@ -326,7 +327,7 @@ EFFECTS: dict[str, type[Effect]] = {
 def make_effect(name: str, params: dict | None = None) -> Effect:
     """Instantiate a named effect with (validated) parameters."""
     if name not in EFFECTS:
-        raise InputError(f"effect {name!r}: unknown (known: {', '.join(EFFECTS)})")
+        raise InputError(f"effect {short(name)}: unknown (known: {', '.join(EFFECTS)})")
     return EFFECTS[name](**(params or {}))
 
 

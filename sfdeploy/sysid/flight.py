@@ -106,10 +106,19 @@ def _uniform(log: FlightLog, where: str) -> _Series:
     grid = np.arange(t[0], t[-1], dt)
 
     def col(name: str) -> np.ndarray:
-        return np.interp(grid, t, log[name][ok])
+        """The column on the uniform grid, interpolated over its empty cells."""
+        x = log[name][ok]
+        good = np.isfinite(x)
+        if good.sum() < 2:
+            raise InputError(f"{where}: column {name!r} has fewer than 2 values")
+        return np.interp(grid, t[good], x[good])
 
     q = np.stack([col(c) for c in ("qw", "qx", "qy", "qz")], -1)
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    if not (norm > 0.5).all():
+        raise InputError(f"{where}: quaternion of norm {float(norm.min()):.3g} at t = {grid[int(np.argmin(norm))]:.3f} s "
+                         "(expected unit quaternions)")
+    q /= norm
     rzz = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)
     has_cmd = all(f"m{i}" in log for i in range(1, 5))
     return _Series(

@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, get_type_hints
 
-import yaml
 
 from ..errors import InputError
+from ..input_files import load_yaml, parse_yaml
 
 ATTITUDES = ("rotmat", "quat")
 TIME_INPUTS = ("none", "critic", "both")
@@ -225,10 +225,7 @@ def set_value(cfg: TrainConfig, assignment: str) -> None:
     if "=" not in assignment:
         raise InputError(f"--set {assignment!r}: expected key=value")
     key, text = assignment.split("=", 1)
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError:
-        raise InputError(f"--set {key}: cannot parse value {text!r}") from None
+    value = parse_yaml(text, f"--set {key}")
     parts = key.strip().split(".")
     if parts[0] in ("dr", "effects", "trajectories") and len(parts) == 2:
         nested: dict = {parts[0]: {**getattr(cfg, parts[0]), parts[1]: value}}
@@ -243,12 +240,7 @@ def read_yaml_mapping(path: str | Path, what: str) -> dict:
     """The mapping a YAML file holds (empty file: {}); InputError "``what`` PATH: ..." when it is missing,
     not YAML or not a mapping."""
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{what} {p}: not found")
-    try:
-        data = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise InputError(f"{what} {p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    data = load_yaml(p, f"{what} {p}") or {}
     if not isinstance(data, dict):
         raise InputError(f"{what} {p}: expected a mapping of keys to values")
     return data

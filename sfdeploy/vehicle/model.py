@@ -19,12 +19,15 @@ import torch
 import yaml
 
 from ..errors import InputError
+from ..input_files import load_yaml
 from ..units import GRAVITY, deg_to_rad
-from ..validation import number, vector
+from ..validation import check_keys, number, short, vector
 from .thrust_map import ThrustMap
 
 PLATFORM_OF_RATE_CONTROLLER = {"crazyflie_pid": "crazyflie", "px4_rate": "px4"}  # the flight stack a model is for
 RATE_CONTROLLER_KINDS = tuple(PLATFORM_OF_RATE_CONTROLLER)
+INERTIA_RATIO_RANGE = (0.01, 10.0)
+"""Plausible principal moments of inertia as multiples of mass x arm_length^2 (a quadrotor: about 0.1..0.4)."""
 
 
 @dataclass(frozen=True)
@@ -154,7 +157,7 @@ def _inertia(d: dict) -> tuple[tuple[float, float, float], ...]:
                 if abs(J[i][j] - J[j][i]) > 1e-12 + 1e-6 * abs(J[i][j]):
                     raise InputError(f"inertia: not symmetric at [{i}][{j}]")
     else:
-        raise InputError(f"inertia: expected 3 diagonal values or a 3x3 list in kg m^2, got {v!r}")
+        raise InputError(f"inertia: expected 3 diagonal values or a 3x3 list in kg m^2, got {short(v)}")
     eig = torch.linalg.eigvalsh(torch.tensor(J, dtype=torch.float64))
     if eig.min() <= 0:
         raise InputError("inertia: not positive definite")
@@ -166,9 +169,10 @@ def _inertia(d: dict) -> tuple[tuple[float, float, float], ...]:
 def _rate_controller(d: object) -> RateControllerConfig:
     if not isinstance(d, dict):
         raise InputError("rate_controller: expected a mapping")
+    check_keys(d, ("kind", "rate_hz", "kp", "ki", "kd", "i_limit", "output_limit"), "rate_controller.")
     kind = d.get("kind")
     if kind not in RATE_CONTROLLER_KINDS:
-        raise InputError(f"rate_controller.kind: {kind!r} is not one of {', '.join(RATE_CONTROLLER_KINDS)}")
+        raise InputError(f"rate_controller.kind: {short(kind)} is not one of {', '.join(RATE_CONTROLLER_KINDS)}")
     p = "rate_controller."
     return RateControllerConfig(
         kind=kind,
@@ -192,9 +196,7 @@ def vehicle_from_dict(d: object) -> VehicleModel:
     """Validate a parsed YAML mapping and build the model."""
     if not isinstance(d, dict):
         raise InputError("vehicle file: expected a YAML mapping at the top level")
-    unknown = sorted(set(d) - _KNOWN_KEYS)
-    if unknown:
-        raise InputError(f"{unknown[0]}: unknown field (known: {', '.join(sorted(_KNOWN_KEYS))})")
+    check_keys(d, _KNOWN_KEYS)
     name = d.get("name")
     if not isinstance(name, str) or not name:
         raise InputError("name: missing or not a string")
@@ -202,7 +204,7 @@ def vehicle_from_dict(d: object) -> VehicleModel:
     if dirs is None:
         raise InputError("rotor_directions: missing (expected 4 values each -1 or 1)")
     if not isinstance(dirs, list) or len(dirs) != 4 or any(x not in (-1, 1) for x in dirs):
-        raise InputError(f"rotor_directions: expected 4 values each -1 or 1, got {dirs!r}")
+        raise InputError(f"rotor_directions: expected 4 values each -1 or 1, got {short(dirs)}")
     if sum(dirs) != 0:
         raise InputError("rotor_directions: two rotors must spin each way")
     k_f = number(d, "k_f", 1e-12, 1e-2, "N/(rad/s)^2")
@@ -211,6 +213,7 @@ def vehicle_from_dict(d: object) -> VehicleModel:
     battery = d.get("battery")
     if not isinstance(battery, dict):
         raise InputError("battery: expected a mapping with nominal_voltage and voltage_range")
+    check_keys(battery, ("nominal_voltage", "voltage_range"), "battery.")
     vrange = vector(battery, "voltage_range", 2, 0.5, 60.0, "V", "battery.")
     if vrange[0] >= vrange[1]:
         raise InputError("battery.voltage_range: the minimum must be below the maximum")
@@ -243,6 +246,13 @@ def vehicle_from_dict(d: object) -> VehicleModel:
         effects={str(k): dict(v) for k, v in effects.items()},
         provenance=dict(provenance),
     )
+    lo, hi = INERTIA_RATIO_RANGE
+    scale = model.mass * model.arm_length**2
+    for axis, moment in zip("xyz", torch.linalg.eigvalsh(torch.tensor(model.inertia, dtype=torch.float64)).tolist()):
+        if not lo * scale <= moment <= hi * scale:
+            raise InputError(f"inertia: principal moment {moment:.3g} kg m^2 is implausible for {model.mass:g} kg at arm "
+                             f"length {model.arm_length:g} m (expected {lo:g}..{hi:g} x mass x arm_length^2 = "
+                             f"{lo * scale:.3g}..{hi * scale:.3g} kg m^2)")
     if model.max_collective_thrust() <= model.weight:
         raise InputError(
             f"thrust_map: full thrust {model.max_collective_thrust():.4g} N does not lift the weight "
@@ -282,16 +292,10 @@ def vehicle_to_dict(m: VehicleModel) -> dict:
 
 
 def load_vehicle(path: str | Path) -> VehicleModel:
-    """Read and validate a vehicle YAML file; raises InputError naming the problem."""
+    """Read and validate a vehicle YAML file (bounded: :mod:`sfdeploy.input_files`); raises InputError naming the
+    problem."""
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"vehicle file {p}: not found")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise InputError(f"vehicle file {p}: malformed YAML{where}") from None
+    data = load_yaml(p, f"vehicle file {p}")
     try:
         return vehicle_from_dict(data)
     except InputError as e:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import torch
 
 from ..errors import InputError
+from ..validation import check_keys, is_number, short
 
 KINDS = ("simpleflight", "quadratic_pwm", "cubic_vmotor", "px4_curve")
 
@@ -102,17 +103,18 @@ class ThrustMap:
         """
         if not isinstance(d, dict):
             raise InputError(f"{field}: expected a mapping with 'kind' and 'coeffs'")
+        check_keys(d, ("kind", "coeffs"), f"{field}.")
         kind = d.get("kind")
         if kind not in KINDS:
-            raise InputError(f"{field}.kind: {kind!r} is not one of {', '.join(KINDS)}")
+            raise InputError(f"{field}.kind: {short(kind)} is not one of {', '.join(KINDS)}")
         if kind == "simpleflight":
             if "coeffs" in d:
                 raise InputError(f"{field}.coeffs: the simpleflight map is set by k_f and max_rotor_speed alone")
             d = {"coeffs": [simpleflight_full_thrust]}
         coeffs = d.get("coeffs")
         n = {"simpleflight": 1, "quadratic_pwm": 3, "cubic_vmotor": 4, "px4_curve": 3}[kind]
-        if not isinstance(coeffs, list) or len(coeffs) != n or not all(isinstance(c, (int, float)) for c in coeffs):
-            raise InputError(f"{field}.coeffs: {kind} needs a list of {n} numbers, got {coeffs!r}")
+        if not isinstance(coeffs, list) or len(coeffs) != n or not all(is_number(c) for c in coeffs):
+            raise InputError(f"{field}.coeffs: {kind} needs a list of {n} numbers, got {short(coeffs)}")
         if kind == "px4_curve" and not (0.0 <= coeffs[2] <= 1.0 and 0.0 <= coeffs[1] <= 3.0):
             raise InputError(f"{field}.coeffs: px4_curve needs THR_MDL_FAC in 0..1 and a voltage exponent in 0..3, "
                              f"got {coeffs[2]!r} and {coeffs[1]!r}")
