@@ -74,8 +74,9 @@ def read_text(path: str | Path, where: str, max_bytes: int, errors: str = "stric
 
 def parse_yaml(text: str, where: str) -> object:
     """One YAML document through :class:`BoundedSafeLoader`; malformed or over-limit text is an InputError."""
-    loader = BoundedSafeLoader(text)
+    loader = None
     try:
+        loader = BoundedSafeLoader(text)  # refuses control characters here
         return loader.get_single_data()
     except _YamlLimit as e:
         raise InputError(f"{where}: refused, {e}") from None
@@ -87,7 +88,8 @@ def parse_yaml(text: str, where: str) -> object:
     except (RecursionError, ValueError, OverflowError, TypeError) as e:  # e.g. an unhashable or out-of-range value
         raise InputError(f"{where}: malformed YAML ({type(e).__name__})") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def load_yaml(path: str | Path, where: str, max_bytes: int = YAML_LIMITS["bytes"]) -> object:

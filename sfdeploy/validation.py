@@ -81,7 +81,20 @@ def check_keys(d: dict, known: Iterable[str], prefix: str = "") -> None:
         if key not in known:
             close = difflib.get_close_matches(str(key), known, n=1)
             hint = f"did you mean {close[0]}?" if close else f"known: {', '.join(known)}"
-            raise InputError(f"{prefix}{key}: unknown field ({hint})")
+            raise InputError(f"{prefix}{shown_name(key)}: unknown field ({hint})")
+
+
+def text(v: object, name: str, max_len: int = 200) -> str:
+    """``v`` as a non-empty printable string of at most ``max_len`` characters (names shown in messages)."""
+    if not isinstance(v, str) or not v or len(v) > max_len or not v.isprintable():
+        raise InputError(f"{name}: expected a non-empty printable string of at most {max_len} characters, "
+                         f"got {short(v)}")
+    return v
+
+
+def shown_name(key: object) -> str:
+    """A key as it appears in a message: as is when it is a short printable string, else its short repr."""
+    return key if isinstance(key, str) and key.isprintable() and 0 < len(key) <= 60 else short(key)
 
 
 REPR_LIMITS = reprlib.Repr()

@@ -18,6 +18,7 @@ from __future__ import annotations
 import difflib
 import fnmatch
 import math
+import re
 import struct
 import threading
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ from pathlib import Path
 from ..errors import InputError, LinkError
 from ..input_files import load_yaml
 from ..paths import FIRMWARE_PARAMS_DIR, display, resolve
-from ..validation import short
+from ..validation import check_keys, short
 from . import crtp
 
 PARAM_LIMITS: dict[str, tuple[float, float]] = {
@@ -78,6 +79,9 @@ def set_path(name_or_path: str) -> Path:
     return FIRMWARE_PARAMS_DIR / f"{name_or_path}.yaml"
 
 
+PARAM_NAME = re.compile(r"[A-Za-z0-9_]{1,30}\.[A-Za-z0-9_]{1,30}")  # group.name as in the firmware's param TOC
+
+
 def available_sets() -> list[str]:
     return sorted(p.stem for p in FIRMWARE_PARAMS_DIR.glob("*.yaml"))
 
@@ -96,12 +100,13 @@ def load_param_set(name_or_path: str) -> ParamSet:
     doc = load_yaml(path, where)
     if not isinstance(doc, dict) or not isinstance(doc.get("params"), dict) or not doc["params"]:
         raise InputError(f"{where}: expected a mapping with a non-empty 'params' mapping of group.name: value")
-    unknown = set(doc) - {"description", "params"}
-    if unknown:
-        raise InputError(f"{where}: unknown key(s) {', '.join(sorted(unknown))} (expected description, params)")
+    try:
+        check_keys(doc, ("description", "params"))
+    except InputError as e:
+        raise InputError(f"{where}: {e}") from None
     problems, values = [], {}
     for name, value in doc["params"].items():
-        if not isinstance(name, str) or name.count(".") != 1 or not all(name.split(".")):
+        if not isinstance(name, str) or not PARAM_NAME.fullmatch(name):
             problems.append(f"{short(name)}: expected a name group.name")
             continue
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):

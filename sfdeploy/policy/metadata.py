@@ -8,7 +8,7 @@ apart, ...) and the action scaling within their documented bounds, and the vehic
 from dataclasses import dataclass, field
 
 from ..errors import InputError
-from ..validation import bounded_int, mapping, number, short
+from ..validation import bounded_int, mapping, number, short, text
 from ..vehicle.model import VehicleModel, vehicle_from_dict, vehicle_to_dict
 from .action import ActionScaling
 from .observation import ObservationSpec
@@ -49,11 +49,8 @@ class PolicyMetadata:
         and action's own); fields this version does not read are kept out, not refused (newer documented fields)."""
         d = mapping(d, "policy metadata")
         try:
-            name = d["name"]
-            if not isinstance(name, str) or not name or len(name) > 200:
-                raise InputError(f"name: expected a non-empty string, got {short(name)}")
             return PolicyMetadata(
-                name=name,
+                name=text(d["name"], "name"),
                 observation=ObservationSpec.from_dict(d["observation"]),
                 action=ActionScaling.from_dict(d["action"]),
                 hidden=_hidden(mapping(d["network"], "network").get("actor_hidden")),

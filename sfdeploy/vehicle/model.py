@@ -21,7 +21,7 @@ import yaml
 from ..errors import InputError
 from ..input_files import load_yaml
 from ..units import GRAVITY, deg_to_rad
-from ..validation import check_keys, number, short, vector
+from ..validation import check_keys, number, short, text, vector
 from .thrust_map import ThrustMap
 
 PLATFORM_OF_RATE_CONTROLLER = {"crazyflie_pid": "crazyflie", "px4_rate": "px4"}  # the flight stack a model is for
@@ -197,9 +197,10 @@ def vehicle_from_dict(d: object) -> VehicleModel:
     if not isinstance(d, dict):
         raise InputError("vehicle file: expected a YAML mapping at the top level")
     check_keys(d, _KNOWN_KEYS)
-    name = d.get("name")
-    if not isinstance(name, str) or not name:
-        raise InputError("name: missing or not a string")
+    name = text(d.get("name"), "name", 100)
+    description = d.get("description") or ""
+    if not isinstance(description, str) or len(description) > 2000:
+        raise InputError(f"description: expected text of at most 2000 characters, got {short(description)}")
     dirs = d.get("rotor_directions")
     if dirs is None:
         raise InputError("rotor_directions: missing (expected 4 values each -1 or 1)")
@@ -226,7 +227,7 @@ def vehicle_from_dict(d: object) -> VehicleModel:
         raise InputError("provenance: expected a mapping of field -> {source, date, method}")
     model = VehicleModel(
         name=name,
-        description=str(d.get("description", "")),
+        description=description,
         mass=number(d, "mass", 1e-3, 100.0, "kg"),
         inertia=_inertia(d),
         arm_length=number(d, "arm_length", 1e-3, 5.0, "m"),
