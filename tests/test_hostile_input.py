@@ -12,7 +12,6 @@ from sfdeploy.logs import REQUIRED_COLUMNS, read_flight_log
 from sfdeploy.paths import DEFAULT_VEHICLE, FIRMWARE_PARAMS_DIR
 from sfdeploy.vehicle import load_vehicle
 
-STAND = Path(__file__).resolve().parents[1] / "tests" / "data"
 LOG_COLUMNS = REQUIRED_COLUMNS + ("m1", "m2", "m3", "m4", "rpm1", "rpm2", "rpm3", "rpm4", "vbat")
 
 

@@ -24,7 +24,7 @@ META = json.loads((DEFAULT_POLICY / "metadata.json").read_text())
 class FileWriter(torch.nn.Module):
     """A 42 -> 4 "actor" that creates ``target``.setstate when loaded and ``target``.forward when run."""
 
-    def __init__(self, target: str, n_params: int = 1):
+    def __init__(self, target: str):
         super().__init__()
         self.w = torch.nn.Parameter(torch.zeros(4, 42))
         self.target = target

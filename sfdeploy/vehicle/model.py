@@ -10,7 +10,6 @@ Every field is validated on load; an error names the field and what is wrong.
 Units are SI throughout; angles in the file are degrees (``*_deg`` keys).
 """
 
-import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
