@@ -38,7 +38,7 @@ import time
 from collections.abc import Callable
 
 from ..frames import euler_from_quat_floats
-from ..sim.firmware_setpoint import Mode, Setpoint, null_setpoint
+from ..sim.firmware_setpoint import Mode, Setpoint, Vec3, null_setpoint
 from ..sim.high_level import HighLevelCommander
 from ..sim.pid_cascade import PidCascade
 from .setpoint import legacy_thrust_to_fraction, legacy_wire_to_angles, legacy_wire_to_rates, manual_wire_to_rates
@@ -49,7 +49,6 @@ HL_PERIOD_S = 0.01  # RATE_HL_COMMANDER 100 Hz
 PRIORITY_DISABLE, PRIORITY_HIGHLEVEL, PRIORITY_CRTP = 0, 1, 2
 AXES = ("Roll", "Pitch", "Yaw")
 
-Vec3 = tuple[float, float, float]
 
 
 def _is_null(sp: Setpoint) -> bool:

@@ -302,7 +302,8 @@ class SimCrazyflie:
     def summary_line(self) -> str:
         s = self.stats
         return (f"{s['rx']} packets in, {s['tx']} out, {s['setpoints']} setpoints, {s['stops']} stops, "
-                f"{s['extpose']} extposes, {s['param_writes']} param writes, "
+                f"{s['hl_commands']} high-level commands, {s['extpose']} extposes, {s['param_writes']} param writes, "
+                f"{s['console_lines']} console lines, "
                 f"{s['dropped_in'] + s['dropped_out']} dropped by fault injection, {s['malformed']} malformed, "
                 f"{s['foreign']} from other senders ignored, "
                 f"simulated time x{self.mean_realtime_factor():.2f} of wall-clock time")

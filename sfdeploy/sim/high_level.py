@@ -19,10 +19,9 @@ import math
 import threading
 from collections.abc import Callable
 
-from .firmware_setpoint import Mode, Setpoint, null_setpoint
+from .firmware_setpoint import Mode, Setpoint, Vec3, null_setpoint
 from .planner import PIECE_BYTES, Piece, Planner, PlanState, TrajEval, Trajectory, ZERO3
 
-Vec3 = tuple[float, float, float]
 TRAJECTORY_MEMORY_SIZE = 4096
 NUM_TRAJECTORY_DEFINITIONS = 10
 TRAJECTORY_LOCATION_MEM = 1

@@ -35,7 +35,7 @@ import math
 from collections.abc import Callable
 
 from ..units import deg_to_rad, pwm_to_fraction
-from .firmware_setpoint import Mode, Setpoint
+from .firmware_setpoint import Mode, Setpoint, Vec3
 
 POSITION_DT = 0.01  # s, the firmware's POSITION_RATE of 100 Hz
 THRUST_SCALE = 1000.0  # counts per (m/s) of vertical-velocity PID output
@@ -44,7 +44,6 @@ VEL_OVERHEAD = 1.10  # velMaxOverhead and rpLimitOverhead
 PID_INTEGRATION_LIMIT = 5000.0  # DEFAULT_PID_INTEGRATION_LIMIT, for the position and velocity PIDs
 ATTITUDE_I_LIMITS = {"roll": 20.0, "pitch": 20.0, "yaw": 360.0}  # deg, PID_*_INTEGRATION_LIMIT
 
-Vec3 = tuple[float, float, float]
 
 
 def wrap_angle(a: float) -> float:

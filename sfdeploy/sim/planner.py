@@ -28,7 +28,8 @@ from dataclasses import dataclass
 
 import torch
 
-Vec3 = tuple[float, float, float]
+from .firmware_setpoint import Vec3
+
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
 PIECE_FORMAT = "<33f"
 PIECE_BYTES = struct.calcsize(PIECE_FORMAT)  # 132
