@@ -25,7 +25,7 @@ from sfdeploy.flight.session import FlyOptions, fly
 from sfdeploy.logs import read_flight_log
 from sfdeploy.policy import load_policy
 from sfdeploy.px4.link import Px4Link, Px4LinkOptions
-from sfdeploy.px4.mavlink_io import ONBOARD_COMPID, mavlink, open_connection, signing_key
+from sfdeploy.px4.mavlink_io import ONBOARD_COMPID, mavlink, open_connection, setup_signing, signing_key
 from sfdeploy.px4.sim_peer import Px4SimPeer
 from sfdeploy.trajectories import make_trajectory
 from sfdeploy.vehicle import load_vehicle
@@ -271,7 +271,8 @@ def test_signed_flight_ignores_unsigned_and_wrongly_signed_commands(air, air_bun
 
 class _CommandSpoofers:
     """Two local senders of LAND and forced-disarm commands to the simulated PX4's address (taken from the
-    link once it has bound) at 100 Hz: one unsigned, one signed with another key."""
+    link once it has bound) at 100 Hz: one unsigned, one signed with another key on the link's signing stream
+    with a timestamp hours ahead."""
 
     def __init__(self, link: Px4Link):
         self.link, self.sent = link, 0
@@ -285,6 +286,9 @@ class _CommandSpoofers:
         unsigned = open_connection("udpout:127.0.0.1:9", 1, ONBOARD_COMPID)
         forged = open_connection("udpout:127.0.0.1:9", 1, ONBOARD_COMPID)
         forged.setup_signing(signing_key("not the key"), sign_outgoing=True)
+        # on the link's own signing stream, hours ahead: pymavlink alone would then drop the link's real messages
+        forged.mav.signing.link_id = self.link._worker.conn.mav.signing.link_id
+        forged.mav.signing.timestamp += 10 ** 9
         try:
             while not self._stop.is_set():
                 for conn in (unsigned, forged):
@@ -322,3 +326,23 @@ def test_mavlink_key_is_refused_for_other_links(capsys):
 
     assert main(["fly", "--link", "sim", "--laps", "0.1", "--mavlink-key", "x", "--no-plot"]) == 2
     assert capsys.readouterr().err == "error: --mavlink-key signs MAVLink; --link 'sim' is not a mavlink: link\n"
+
+
+def test_a_forged_signature_with_a_future_timestamp_does_not_lock_the_real_sender_out():
+    """pymavlink alone moves a stream's timestamp before comparing the signature (one forged packet would then
+    make every real one 'old'); setup_signing makes it compare first, as PX4's C library does."""
+    receiver = open_connection("udpout:127.0.0.1:9", 1, 1)
+    setup_signing(receiver, signing_key(KEY))
+    real = mavlink.MAVLink(None, srcSystem=1, srcComponent=ONBOARD_COMPID)
+    forger = mavlink.MAVLink(None, srcSystem=1, srcComponent=ONBOARD_COMPID)
+    for mav, key, ahead in ((real, KEY, 0), (forger, "not the key", 10 ** 9)):  # 10^9 x 10 us: hours ahead
+        mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.link_id = signing_key(key), True, 1
+        mav.signing.timestamp = receiver.mav.signing.timestamp + ahead
+
+    def heartbeat(mav) -> str:
+        return receiver.mav.parse_char(mav.heartbeat_encode(18, 8, 0, 0, 4).pack(mav)).get_type()
+
+    try:
+        assert [heartbeat(real), heartbeat(forger), heartbeat(real)] == ["HEARTBEAT", "BAD_DATA", "HEARTBEAT"]
+    finally:
+        receiver.close()

@@ -96,6 +96,27 @@ def setup_signing(conn: mavutil.mavfile, key: bytes) -> None:
     """Sign what ``conn`` sends and accept only messages signed with ``key`` (pymavlink's MAVLink 2 signing;
     the timestamp starts at the wall clock, as pymavlink does, so that a restarted peer is accepted)."""
     conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
+    _compare_signature_first(conn.mav)
+
+
+def _compare_signature_first(mav) -> None:
+    """pymavlink moves a stream's timestamp to the packet's before it compares the signature, so one forged
+    packet with a future timestamp would lock the real sender out ("old timestamp") until that time; the C
+    library PX4 uses compares first. A packet that fails the check leaves its stream's timestamp as it was."""
+    check = mav.check_signature
+
+    def checked(msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        stream = (msgbuf[-13], src_system, src_component)  # (link id, system, component), as pymavlink keys it
+        before = mav.signing.stream_timestamps.get(stream)
+        if check(msgbuf, src_system, src_component):
+            return True
+        if before is None:
+            mav.signing.stream_timestamps.pop(stream, None)
+        else:
+            mav.signing.stream_timestamps[stream] = before
+        return False
+
+    mav.check_signature = checked
 
 
 def finite(*values: float) -> bool:
