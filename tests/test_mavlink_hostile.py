@@ -34,7 +34,7 @@ pytestmark = pytest.mark.realtime  # wall-clock real time (pyproject's markers)
 
 FUZZ_COUNT = 20_000
 KEY = "correct horse battery staple"
-SHORT_PLAN = {"takeoff_time": 1.5, "hover_time": 0.5, "land_time": 1.5}  # s, around one fast lap (3.5 s)
+SHORT_PLAN = {"takeoff_time": 1.5, "hover_time": 0.5, "land_time": 1.5}  # s, around one normal lap (5.5 s)
 _ENCODER = mavlink.MAVLink(None, srcSystem=1, srcComponent=ONBOARD_COMPID)
 
 
@@ -169,7 +169,7 @@ def _dropped_counts(sim: Px4SimProcess) -> dict[str, int]:
 
 class _ForgedOdometry:
     """Another local process: ODOMETRY claiming system 1 / component 1 (72 deg of roll, 2 m off) to the link's
-    port at 100 Hz, from the moment the link has bound to PX4's address."""
+    port at 100 Hz, from the moment the link has bound to PX4's address until it closes."""
 
     def __init__(self, link: Px4Link, port: int):
         self.link, self.port, self.sent = link, port, 0
@@ -185,7 +185,7 @@ class _ForgedOdometry:
         while not self._stop.is_set() and self.link.bound_address is None:
             time.sleep(0.01)
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-            while not self._stop.is_set():
+            while not self._stop.is_set() and self.link._worker.alive:  # until the link closes
                 msg = forger.odometry_encode(int(time.time() * 1e6), mavlink.MAV_FRAME_LOCAL_NED,
                                              mavlink.MAV_FRAME_LOCAL_NED, 2.0, 2.0, -1.0, q, 0.0, 0.0, 0.0,
                                              0.0, 0.0, 0.0, nan, nan, 0, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT)
@@ -207,7 +207,7 @@ def _max_tilt_deg(log) -> float:
 def _fly_beside(intruder, sim: Px4SimProcess, link: Px4Link, bundle, tmp_path, name: str):
     """The short lap over ``link`` while ``intruder`` runs; then both and px4-sim stop. (summary, px4-sim's drops)"""
     try:
-        s = fly(link, PolicyController(load_policy(bundle)), make_trajectory("figure8", "fast", laps=1),
+        s = fly(link, PolicyController(load_policy(bundle)), make_trajectory("figure8", "normal", laps=1),
                 FlyOptions(out_dir=tmp_path, name=name, plot=False, **SHORT_PLAN), SafetyConfig(stale_periods=10), {})
     finally:
         intruder.stop()
@@ -235,17 +235,18 @@ def test_fuzzed_px4_sim_still_flies_a_lap_and_forged_odometry_is_dropped(air, ai
     finally:
         sim.stop()
     print(f"{FUZZ_COUNT} fuzzed MAVLink datagrams in {took:.2f} s; px4-sim dropped {dropped}; "
-          f"link dropped {dict(link._worker.rejected)}; MED {s.metrics.med:.3f} m")
+          f"link dropped {dict(link._worker.rejected)}; MED {s.metrics.med:.3f} m; "
+          f"max tilt {_max_tilt_deg(read_flight_log(s.log_path)):.1f} deg")
     assert s.result.completed, s.result.reason
     assert not s.metrics.failed and s.metrics.med < 0.15
     # (UDP: a host this busy may lose a datagram of 20,000 even in chunks of 50 behind a barrier)
     assert dropped["non_finite"] >= 0.99 * crafted_nan and crafted_nan > 500 and dropped["bad_data"] > 1000
-    # every forged ODOMETRY came from another port: dropped before parsing and counted (but the few sent after
-    # the link closed), and none reached the loop (the forgery: 72 deg of roll at x = y = 2 m; the fast lap tilts
-    # the Air by up to ~40 deg within |x| <= 1 m, |y| <= 0.55 m)
-    assert forger.sent > 300 and 0.97 * forger.sent <= link._worker.rejected["foreign_address"] <= forger.sent
+    # every forged ODOMETRY came from another port: dropped before parsing and counted (but one or two sent as the
+    # link closed), and none reached the loop (the forgery: 72 deg of roll at x = y = 2 m; the lap stays within
+    # |x| <= 1 m, |y| <= 0.55 m, tilting the Air by about 20 deg)
+    assert forger.sent > 300 and forger.sent - 3 <= link._worker.rejected["foreign_address"] <= forger.sent
     log = read_flight_log(s.log_path)
-    assert _max_tilt_deg(log) < 60.0 and max(np.abs(log["x"]).max(), np.abs(log["y"]).max()) < 1.5
+    assert _max_tilt_deg(log) < 45.0 and max(np.abs(log["x"]).max(), np.abs(log["y"]).max()) < 1.5
     assert log.meta["link"]["px4_address"] == f"127.0.0.1:{companion.px4[1]}"
     assert s.result.stats.summary()["period_p50_ms"] == pytest.approx(10.0, abs=1.0)
 
