@@ -192,3 +192,14 @@ def test_deflate_bomb_checkpoint_is_refused_quickly(tmp_path, capsys):
                 f.write(block)
     assert bomb.stat().st_size < 2e6
     one_line_error(capsys, main(["policy", "info", str(bomb.parent)]), "expands to 320 MiB, more than the 256 MiB limit")
+
+
+@pytest.mark.parametrize("override, text", [
+    ("actor_hidden=[2048]", "config actor_hidden: expected 1..8 widths of 1..1024"),
+    ("dt=1e-6", "config dt: 1e-06 s is outside the control periods a policy may have (0.002..0.1 s)"),
+])
+def test_training_cannot_make_a_policy_that_would_not_load(override, text):
+    from sfdeploy.train.config import load_config
+
+    with pytest.raises(InputError, match=text.replace("(", r"\(").replace(")", r"\)")):
+        load_config(None, [override])

@@ -23,6 +23,7 @@ from typing import Any, get_type_hints
 
 from ..errors import InputError
 from ..input_files import load_yaml, parse_yaml
+from ..policy.metadata import CONTROL_PERIOD_RANGE, HIDDEN_LIMITS
 
 ATTITUDES = ("rotmat", "quat")
 TIME_INPUTS = ("none", "critic", "both")
@@ -120,10 +121,15 @@ class TrainConfig:
             raise InputError(f"config init_critic_iterations: must be >= 0, got {self.init_critic_iterations}")
         if self.eval_every < 0:
             raise InputError(f"config eval_every: must be >= 0, got {self.eval_every}")
+        layers, width = HIDDEN_LIMITS  # what a policy bundle may hold, so every trained policy loads
         for k in ("actor_hidden", "critic_hidden"):
             widths = getattr(self, k)
-            if not widths or any(not isinstance(w, int) or w < 1 for w in widths):
-                raise InputError(f"config {k}: expected a non-empty list of positive widths, got {widths!r}")
+            if not 1 <= len(widths) <= layers or any(isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= width
+                                                    for w in widths):
+                raise InputError(f"config {k}: expected 1..{layers} widths of 1..{width}, got {widths!r}")
+        if not CONTROL_PERIOD_RANGE[0] <= self.dt <= CONTROL_PERIOD_RANGE[1]:
+            raise InputError(f"config dt: {self.dt} s is outside the control periods a policy may have "
+                             f"({CONTROL_PERIOD_RANGE[0]}..{CONTROL_PERIOD_RANGE[1]} s)")
         _choice("attitude", self.attitude, ATTITUDES)
         _choice("time_input", self.time_input, TIME_INPUTS)
         _choice("reward.smoothness", self.reward.smoothness, SMOOTHNESS)
