@@ -2,7 +2,7 @@
 union of their batches; two ranks x B/2 envs learn like one rank x B; a two-rank run resumes exactly;
 ``sfdeploy train --nproc 2`` (torchrun's agent) writes a bundle that flies and stops every worker on Ctrl-C.
 
-The in-process ranks are forked (no second torch import), each joining a gloo group through a FileStore."""
+The in-process ranks (:func:`run_ranks`) each join a gloo group through a FileStore."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -49,9 +50,12 @@ def _rank_main(rank: int, world: int, store: str, fn, args: tuple) -> None:
 
 
 def run_ranks(tmp_path: Path, fn, *args, world: int = 2) -> None:
-    """``fn(ranks, *args)`` on ``world`` forked ranks of one gloo group; raises if any rank fails."""
+    """``fn(ranks, *args)`` on ``world`` ranks of one gloo group; raises if any rank fails. The ranks are forked
+    (seconds faster than spawned ones, which import torch again) while this process runs no other thread
+    (a thread left by an earlier test could hold a lock the fork copies); spawned otherwise."""
     store = tmp_path / f"store_{time.monotonic_ns()}"
-    mp.start_processes(_rank_main, args=(world, str(store), fn, args), nprocs=world, start_method="fork")
+    method = "fork" if threading.active_count() == 1 else "spawn"
+    mp.start_processes(_rank_main, args=(world, str(store), fn, args), nprocs=world, start_method=method)
 
 
 # -- one update: gradients, return and advantage statistics, KL over the ranks ------------------------
