@@ -36,7 +36,9 @@ def test_init_freezes_the_actor_while_the_critic_warms_up_then_learns(vehicle, t
     assert meta.provenance["init"]["policy"] == "simpleflight_released"
     assert meta.provenance["init"]["retargeted"]["thrust_scale"] == pytest.approx(1.08)
     assert "--init policies/simpleflight_released" in meta.provenance["command"]
-    assert train(tmp_path / "tuned", heavy, "total_frames=768", "init_critic_iterations=2") == 0
+    # iteration 3 is PPO; init_tune=head: only the output layer and the log std learn, the features stay
+    assert train(tmp_path / "tuned", heavy, "total_frames=768", "init_critic_iterations=2", "init_tune=head") == 0
     capsys.readouterr()
     tuned = load_checkpoint(tmp_path / "tuned" / "checkpoint.pt")
-    assert any(not torch.equal(tuned["actor"][k], v) for k, v in released["actor"].items())  # iteration 3: PPO
+    for k, v in released["actor"].items():
+        assert torch.equal(tuned["actor"][k], v) != k.startswith(("mean.", "log_std")), k

@@ -31,6 +31,7 @@ SMOOTHNESS = ("none", "diff", "magnitude", "jerk")
 DR_PARAMS = ("mass", "inertia", "k_f", "motor_tau")
 TRAJECTORY_KINDS = ("polynomial", "zigzag", "hover")
 LR_SCHEDULES = ("constant", "adaptive")
+INIT_TUNE = ("all", "head")
 
 
 @dataclass
@@ -97,6 +98,7 @@ class TrainConfig:
     final_eval: bool = True  # the seven benchmark cases at the end
     init: str = ""  # policy bundle (or checkpoint.pt) whose actor the run starts from (fine-tuning; "" = from scratch)
     init_critic_iterations: int = 20  # with init and no critic in it: iterations that train the critic, actor frozen
+    init_tune: str = "all"  # with init, what of the actor learns: all | head (its output layer and log std only)
 
     # -- derived ------------------------------------------------------------
     @property
@@ -131,6 +133,7 @@ class TrainConfig:
             raise InputError(f"config dt: {self.dt} s is outside the control periods a policy may have "
                              f"({CONTROL_PERIOD_RANGE[0]}..{CONTROL_PERIOD_RANGE[1]} s)")
         _choice("attitude", self.attitude, ATTITUDES)
+        _choice("init_tune", self.init_tune, INIT_TUNE)
         _choice("time_input", self.time_input, TIME_INPUTS)
         _choice("reward.smoothness", self.reward.smoothness, SMOOTHNESS)
         _choice("ppo.lr_schedule", self.ppo.lr_schedule, LR_SCHEDULES)

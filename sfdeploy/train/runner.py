@@ -83,6 +83,9 @@ class Trainer:
         if init is not None:
             self.actor.load_state_dict(init.actor)  # with the bundle's own log_std
             self.critic_warmup = cfg.init_critic_iterations
+            if cfg.init_tune == "head":  # the features stay those of the policy it starts from
+                for module in (self.actor.input_norm, self.actor.body):
+                    module.requires_grad_(False)
         gen = torch.Generator(device=self.device).manual_seed(rank_seed(cfg.seed, ranks.rank) + 1)
         self.ppo = PPO(self.actor, self.critic, cfg.ppo, gen, ranks)
         self.state = TrainState()
