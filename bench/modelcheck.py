@@ -102,7 +102,7 @@ def main() -> None:
                      "-o", str(log))
             rep = json.loads(sfdeploy("model", "check", str(log), "--inputs", inputs, "--json")[0])
             top = rep["candidates"][0]
-            err = recovery_error(fit_spec(effect, vehicle.rotor_directions), top["params"].get(effect, {}),
+            err = recovery_error(fit_spec(effect, vehicle), top["params"].get(effect, {}),
                                  hidden[effect]) if top["name"] == effect else float("nan")
             add = json.loads(sfdeploy("model", "add", rep["top_candidate"] or effect, "--log", str(log),
                                       "--inputs", inputs, "-o", str(d / f"{effect}.yaml"), "--json")[0])

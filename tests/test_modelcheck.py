@@ -15,7 +15,7 @@ from sfdeploy.cli.main import main
 from sfdeploy.modelcheck import CANDIDATES
 from sfdeploy.modelcheck.candidates import fit_spec, recovery_error
 from sfdeploy.modelcheck.check import Options, model_check, prepare
-from sfdeploy.modelcheck.refit import add_effect
+from sfdeploy.modelcheck.refit import add_effects
 from sfdeploy.modelcheck.synth import HIDDEN_EFFECT_EXAMPLES, make_synth_trajectory, simulate_logs, write_log
 from sfdeploy.sim.effects import make_effect
 from sfdeploy.vehicle import load_vehicle
@@ -26,6 +26,17 @@ RATE, SECONDS = 200.0, 12.0
 def synth(vehicle, effects, traj="agile3d", seed=3, batch=1):
     tr = make_synth_trajectory(traj, SECONDS, batch_size=batch, seed=seed)
     return simulate_logs(vehicle, effects, tr, SECONDS, rate_hz=RATE, seed=seed)
+
+
+def within_3_sigma(values: dict, true: dict) -> bool:
+    """Every reported parameter (label ``key`` or ``key[i]``) within 3 sigma of the true value."""
+    for label, (v, s, _) in values.items():
+        key, _, index = label.partition("[")
+        if key in true:
+            t = true[key] if not index else true[key][int(index[:-1])]
+            if abs(v - t) > 3 * s:
+                return False
+    return True
 
 
 def test_every_candidate_has_a_hidden_effect_case():
@@ -40,9 +51,12 @@ def test_hidden_effect_is_ranked_first_recovered_and_removed(vehicle, effect):
     report = model_check(log, vehicle, options)
     top = report.ranking.top
     assert top is not None and top.name == effect, [(r.name, round(r.score)) for r in report.ranking.results[:3]]
-    err = recovery_error(fit_spec(effect, vehicle.rotor_directions), top.params[effect], hidden[effect])
-    assert err < 0.10, (top.values, hidden)
-    added = add_effect(log, vehicle, effect, options)
+    assert report.selection.chosen.members == (effect,), [(s.members, round(s.score)) for s in report.selection.tried]
+    err = recovery_error(fit_spec(effect, vehicle), top.params[effect], hidden[effect])
+    # k_f is refitted with every candidate: a constant vertical force trades against it (the thrust is
+    # near the weight most of the flight), so a component may instead be within 3 sigma of the truth
+    assert err < 0.10 or within_3_sigma(top.values, hidden[effect]), (top.values, hidden)
+    added = add_effects(log, vehicle, [effect], options)
     group = top.main_group
     assert added.reduction(group) >= 0.50, (group, added.heldout_before, added.heldout_after)
     assert added.vehicle.effects[effect] == {**make_effect(effect, added.vehicle.effects[effect]).to_dict()}
@@ -55,34 +69,23 @@ def test_no_hidden_effect_no_claim_over_five_seeds(vehicle):
         report = model_check(log, vehicle)
         assert report.ranking.significant == [], [(r.name, r.p_value, r.score) for r in report.ranking.significant]
         assert not report.k_f_mismatch
+        assert report.selection.chosen.members == ()
         # the noise-only residual is near the noise floor the check estimates
         assert report.one_step["fz"]["residual_rms"] < 2.5 * report.heldout_rms["vertical force"] + 1e-9
 
 
-def test_two_hidden_effects_found_in_order_of_size_and_the_error_falls_each_round(vehicle):
+def test_two_hidden_effects_are_one_set_added_in_one_step(vehicle):
     hidden = {"rotor_drag": {"k_d": 2.0e-6}, "constant_force": {"force": [0.004, -0.003, 0.002]}}
     log = synth(vehicle, hidden, "agile3d", seed=5)[0]
-    # the size of each hidden effect: held-out residual energy it causes, in noise units
-    ctx = prepare(log, vehicle)
-    base = ctx.problem.predict([])
-    sizes = {}
-    for name, params in hidden.items():
-        ctx.problem.base_effects = {name: params}
-        contribution = ctx.problem.predict([]) - base
-        sizes[name] = float(((contribution[ctx.split.val] / ctx.sigma) ** 2).sum())
-    expected = sorted(sizes, key=sizes.get, reverse=True)
-    found, errors, model = [], [], vehicle
-    for _ in range(2):
-        report = model_check(log, model)
-        errors.append(sum(report.heldout_rms[g] for g in ("horizontal force", "vertical force")))
-        found.append(report.ranking.top.name)
-        model = add_effect(log, model, found[-1]).vehicle
-    final = model_check(log, model)
-    errors.append(sum(final.heldout_rms[g] for g in ("horizontal force", "vertical force")))
-    assert found == expected, (found, sizes)
-    assert errors[0] > errors[1] > errors[2], errors
-    assert final.ranking.top is None, final.ranking.top and final.ranking.top.name
-    assert set(model.effects) == set(hidden)
+    report = model_check(log, vehicle)
+    assert set(report.selection.chosen.members) == set(hidden)
+    added = add_effects(log, vehicle, report.selection.chosen.members)
+    assert set(added.vehicle.effects) == set(hidden)
+    before = sum(report.heldout_rms[g] for g in ("horizontal force", "vertical force"))
+    final = model_check(log, added.vehicle)
+    after = sum(final.heldout_rms[g] for g in ("horizontal force", "vertical force"))
+    assert after < 0.5 * before, (before, after)
+    assert final.ranking.top is None and final.selection.chosen.members == ()
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +101,7 @@ def test_real_flights_velocity_drag_first_for_the_horizontal_residual(imrclab, f
     report = model_check(flights / flight, vehicle)
     best = report.ranking.best_for("horizontal force")
     assert best is not None and best.name in ("rotor_drag", "linear_drag")
-    added = add_effect(flights / flight, vehicle, best.name)
+    added = add_effects(flights / flight, vehicle, [best.name])
     assert added.reduction("horizontal force") >= 0.15
     k_d = added.vehicle.effects.get("rotor_drag", {}).get("k_d")
     if k_d is not None:
@@ -125,8 +128,9 @@ def test_cli_simulate_check_add_check(vehicle, tmp_path, capsys):
     assert all(p.endswith(".png") and (tmp_path / "fig").joinpath(p.split("/")[-1]).is_file()
                for p in rep["plots"].values())
     out = tmp_path / "with_drag.yaml"
-    assert main(["model", "add", "rotor_drag", "--log", str(log), "-o", str(out), "--plot", str(tmp_path)]) == 0
+    assert main(["model", "add", "--best", "--log", str(log), "-o", str(out), "--plot", str(tmp_path)]) == 0
     text = capsys.readouterr().out
+    assert "best set of effects in drag.csv: rotor_drag" in text
     assert "wrote" in text and "horizontal force" in text and out.is_file()
     new = load_vehicle(out)
     assert new.effects["rotor_drag"]["k_d"] == pytest.approx(2e-6, rel=0.1) and new.name == "with_drag"
@@ -137,7 +141,7 @@ def test_cli_simulate_check_add_check(vehicle, tmp_path, capsys):
     # the table form names the top candidate and the next command
     assert main(["model", "check", str(log)]) == 0
     text = capsys.readouterr().out
-    assert "Top candidate: rotor_drag" in text and "next: sfdeploy model add rotor_drag" in text
+    assert "Best set of effects: rotor_drag " in text and "next: sfdeploy model add rotor_drag --log" in text
 
 
 @pytest.mark.parametrize("args, text", [
@@ -145,6 +149,9 @@ def test_cli_simulate_check_add_check(vehicle, tmp_path, capsys):
     (["model", "check", "{log}", "--horizon", "0"], "--horizon"),
     (["model", "check", "{log}", "--inputs", "rpm"], "no rpm1..rpm4"),
     (["model", "add", "wind", "--log", "{log}", "-o", "x.yaml"], "not one the model check can fit"),
+    (["model", "add", "rotor_drag,ground_effect,rotor_drag", "--log", "{log}", "-o", "x.yaml"], "named twice"),
+    (["model", "add", "--log", "{log}", "-o", "x.yaml"], "or give --best"),
+    (["model", "add", "rotor_drag", "--best", "--log", "{log}", "-o", "x.yaml"], "not both"),
     (["model", "add", "rotor_drag", "--log", "{log}", "-o", "x.txt"], ".yaml"),
     (["simulate-log", "--traj", "circle", "-o", "x.csv"], "unknown"),
     (["simulate-log", "--effects", "rotor_drag:k_d=-1", "-o", "x.csv"], "outside"),

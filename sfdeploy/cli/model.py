@@ -9,6 +9,9 @@ from pathlib import Path
 from rich.table import Table
 
 from ..errors import InputError
+from ..modelcheck.candidates import K_F_LABEL
+from ..modelcheck.replay import GROUPS as GROUPS_ORDER
+from ..sim.effects import EFFECTS
 from ..paths import DEFAULT_VEHICLE, resolve
 from ..vehicle import save_vehicle
 from rich.console import Console
@@ -38,10 +41,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--plot", nargs="?", const="model_check", default=None, metavar="DIR",
                    help="write residual figures into DIR (default model_check/)")
     c.set_defaults(func=run_check)
-    a = msub.add_parser("add", help="refit with an effect added and write the new vehicle file",
-                        description="Fit EFFECT to the log (jointly with k_f and the effects already in the file "
-                                    "where that predicts the held-out part better) and write the vehicle with it.")
-    a.add_argument("effect", help=f"the effect to add: {', '.join(CANDIDATES)}")
+    a = msub.add_parser("add", help="refit with effects added and write the new vehicle file",
+                        description="Fit EFFECT[,EFFECT...] (or the best set model check finds, --best) to the log "
+                                    "together (jointly with k_f and the effects already in the file where that "
+                                    "predicts the held-out part better) and write the vehicle with them.")
+    a.add_argument("effect", nargs="?", default=None,
+                   help=f"the effects to add, separated by commas: {', '.join(CANDIDATES)}")
+    a.add_argument("--best", action="store_true",
+                   help="add the best set of effects model check finds in the log (k_f alone if it is empty)")
     a.add_argument("--log", required=True, help="flight log: our CSV or a Crazyflie uSD binary log (.usd)")
     _common(a)
     a.add_argument("--joint", choices=("auto", "none", "all"), default="auto",
@@ -164,29 +171,93 @@ def _print_check(rep, args, vehicle) -> None:
         t.add_column(col, justify="right")
     for g in GROUPS:
         w = rep.worst.get(g)
-        unit = "N" if "force" in g else "N m"
+        unit = _group_unit(g)
         t.add_row(g, f"{_num(rep.heldout_rms[g], unit)} {_unit(unit)}", w.describe() if w else "-",
                   _num(w.rms, unit) if w else "-", f"{w.ratio:.2f}" if w else "-")
     console.print(t)
-    kf = rep.k_f.values["k_f scale"]
-    verdict = ("[bold red]mismatch[/]: refit it (`sfdeploy model add` refits k_f jointly when that predicts "
-               "better, or `sfdeploy calibrate flight`)") if rep.k_f_mismatch else "consistent"
-    console.print(f"Thrust coefficient: this log says k_f = {kf[0] * vehicle.k_f:.4g} ± {kf[1] * vehicle.k_f:.2g} "
-                  f"N/(rad/s)^2 (file {vehicle.k_f:.4g}, {100 * (kf[0] - 1):+.1f}%): {verdict}")
-    t = Table(title=f"Candidate missing effects (fitted on the first {100 * tf:.0f}%, scored on the last "
-                    f"{100 * (1 - tf):.0f}%)")
+    _print_k_f(rep, vehicle)
+    _print_set(rep, tf)
+    _print_candidates(rep, tf)
+    _print_next(rep, args)
+
+
+def _group_unit(group: str) -> str:
+    return "N" if "force" in group else "N m"
+
+
+def _print_k_f(rep, vehicle) -> None:
+    kf = rep.k_f.values[K_F_LABEL]
+    if rep.k_f_mismatch:
+        console.print(f"[bold]Finding 1 — thrust coefficient: k_f is {100 * (kf[0] - 1):+.1f}% off[/]: this log says "
+                      f"k_f = {kf[0] * vehicle.k_f:.4g} ± {kf[1] * vehicle.k_f:.2g} N/(rad/s)^2 (file {vehicle.k_f:.4g}); "
+                      f"held-out vertical force {_num(rep.k_f.group_rms_before['vertical force'], 'N')} → "
+                      f"{_num(rep.k_f.group_rms_after['vertical force'], 'N')} mN with it refitted. Every candidate "
+                      "below is fitted with k_f free and credited only beyond it; `model add` writes it refitted.")
+    else:
+        console.print(f"Thrust coefficient: this log says k_f = {kf[0] * vehicle.k_f:.4g} ± {kf[1] * vehicle.k_f:.2g} "
+                      f"N/(rad/s)^2 (file {vehicle.k_f:.4g}, {100 * (kf[0] - 1):+.1f}%): consistent")
+
+
+def _print_set(rep, tf: float) -> None:
+    sel = rep.selection
+    chosen = sel.chosen
+    if not chosen.members:
+        console.print("[bold]Best set of effects: none[/] — no effect explains the held-out part beyond "
+                      + ("the refitted k_f" if rep.k_f_mismatch else "the model") + " by more than its price.")
+        return
+    console.print(f"[bold]Best set of effects: {' + '.join(chosen.members)}[/] (fitted together with k_f on the "
+                  f"first {100 * tf:.0f}%, forward selection with backward elimination, scored on the last "
+                  f"{100 * (1 - tf):.0f}% with a price of ln(n) per parameter; score {chosen.score:.0f})")
+    values = chosen.fit.values
+    for share in sel.shares:
+        mine = {k.split(".", 1)[-1]: v for k, v in values.items() if k.startswith(f"{share.effect}.")} or \
+            {k: v for k, v in values.items() if k != K_F_LABEL}
+        unit = _group_unit(share.group)
+        summary = EFFECTS[share.effect].summary
+        shows = rep.set_shows_in.get(share.effect)
+        where = f"; in this log largest at {shows.describe()}" if shows is not None and shows.ratio >= 1.2 else ""
+        console.print(f"  {share.effect}: {_params_text(mine)} — explains the {share.group}: held-out "
+                      f"{_num(share.without, unit)} → {_num(share.with_it, unit)} {_unit(unit)} "
+                      f"({-100 * share.reduction:+.0f}%) — {summary}{where}")
+    parts = []
+    for g in GROUPS_ORDER:
+        unit = _group_unit(g)
+        parts.append(f"{SHORT[g]} {_num(sel.heldout_base[g], unit)} → {_num(sel.heldout_chosen[g], unit)}")
+    console.print("  held-out error, base model → with the set (and k_f refitted): " + "; ".join(parts)
+                  + " (mN, mN m)")
+    rivals = sel.rivals()
+    if rivals:
+        console.print("  rival sets within noise (held-out score within 2 standard errors): " + "; ".join(
+            f"{' + '.join(s.members) or 'none'} ({s.score:.0f} ± {se:.0f})" for s, se in rivals))
+    else:
+        console.print("  no rival set within noise among the "
+                      f"{len(sel.tried)} sets tried")
+
+
+def _print_candidates(rep, tf: float) -> None:
+    from ..modelcheck.replay import GROUPS
+
+    t = Table(title=f"Single candidates (each fitted with k_f on the first {100 * tf:.0f}%, scored on the last "
+                    f"{100 * (1 - tf):.0f}% beyond k_f alone)")
     for col, just in (("#", "right"), ("effect", "left"), ("fitted (± 1σ)", "left"), ("on", "left"),
                       ("held-out", "right"), ("cut", "right"), ("ΔBIC", "right"), ("p", "right"),
                       ("sig.", "center")):
         t.add_column(col, justify=just, no_wrap=col in ("effect", "on", "held-out", "p"), overflow="fold")
     for i, r in enumerate(rep.ranking.results, 1):
         g = r.main_group
-        unit = "N" if "force" in g else "N m"
-        t.add_row(str(i), r.name, _params_text(r.values, units=False), SHORT[g],
+        unit = _group_unit(g)
+        sig = "[green]yes[/]" if r.significant else ("no" if r.identifiable else "n.i.")
+        t.add_row(str(i), r.name, _params_text(r.effect_values(), units=False), SHORT[g],
                   f"{_num(r.group_rms_before[g], unit)} → {_num(r.group_rms_after[g], unit)} {_unit(unit)}",
-                  f"{100 * r.reduction():.0f}%", f"{r.d_bic:.0f}", f"{r.p_value:.1e}",
-                  "[green]yes[/]" if r.significant else "no")
+                  f"{100 * r.reduction():.0f}%", f"{r.d_bic:.0f}", f"{r.p_value:.1e}", sig)
     console.print(t)
+    for r in rep.ranking.results:
+        if not r.identifiable and r.val_reduction > 0:
+            console.print(f"[yellow]not identifiable from this log:[/] {r.name}: {r.unidentified[r.name]}")
+    quiet = [r.name for r in rep.ranking.results if not r.identifiable and r.val_reduction <= 0]
+    if quiet:
+        console.print(f"[dim]n.i. = not identifiable from this log (and no held-out gain): {', '.join(quiet)} "
+                      "(--json gives the reasons)[/]")
     for name, why in rep.ranking.skipped.items():
         console.print(f"[dim]not tried: {name} ({why})[/]")
     best = []
@@ -194,27 +265,26 @@ def _print_check(rep, args, vehicle) -> None:
         b = rep.ranking.best_for(g)
         if b is not None:
             best.append(f"{g}: {b.name} (-{100 * b.reduction(g):.0f}%)")
-    console.print("Best candidate per residual: " + ("; ".join(best) if best else "none is significant"))
-    top = rep.ranking.top
-    if top is None:
+    console.print("Best single candidate per residual: " + ("; ".join(best) if best else "none is significant"))
+    for r in rep.ranking.significant[:1]:
+        for rival in rep.ranking.rivals(r):
+            console.print(f"[yellow]note:[/] {rival.name} explains this log almost as well as {r.name} alone "
+                          f"(held-out score {rival.score:.0f} against {r.score:.0f}).")
+
+
+def _print_next(rep, args) -> None:
+    members = rep.selection.chosen.members
+    if not members and not rep.k_f_mismatch:
         console.print("[bold]No candidate effect is significant[/]: the model explains this log to within its noise.")
         return
-    shows = rep.shows_in.get(top.name)
-    if shows is not None and shows.ratio >= 1.2:
-        where = f"; in this log largest at {shows.describe()} ({shows.ratio:.1f}x its average)"
-    else:
-        where = "; in this log about the same in every regime"
-    console.print(f"[bold]Top candidate: {top.name}[/] ({_params_text(top.values)}) — {top.summary} "
-                  f"({top.regime}{where}).")
-    for rival in rep.ranking.rivals(top):
-        console.print(f"[yellow]note:[/] {rival.name} explains this log almost as well (held-out score "
-                      f"{rival.score:.0f} against {top.score:.0f}): the two are hard to tell apart here.")
     given = Path(args.vehicle)
+    suffix = "+".join(members) or "k_f"
     if args.vehicle == str(DEFAULT_VEHICLE):  # the shipped model: write the new one here, not into the repository
-        vehicle_arg, out = "", Path(f"{given.stem}_{top.name}.yaml")
+        vehicle_arg, out = "", Path(f"{given.stem}_{suffix}.yaml")
     else:
-        vehicle_arg, out = f" --vehicle {args.vehicle}", given.with_name(f"{given.stem}_{top.name}.yaml")
-    console.print(f"next: sfdeploy model add {top.name} --log {args.log}{vehicle_arg} -o {out}")
+        vehicle_arg, out = f" --vehicle {args.vehicle}", given.with_name(f"{given.stem}_{suffix}.yaml")
+    what = ",".join(members) if members else "--best"
+    console.print(f"next: sfdeploy model add {what} --log {args.log}{vehicle_arg} -o {out}")
 
 
 # ---------------------------------------------------------------------------
@@ -224,27 +294,35 @@ def _print_check(rep, args, vehicle) -> None:
 
 def run_add(args: argparse.Namespace) -> int:
     from ..modelcheck.plots import plot_residual_time
-    from ..modelcheck.refit import add_effect
+    from ..modelcheck.refit import add_effects, best_effects, parse_effect_list
 
+    if args.best == (args.effect is not None):
+        raise InputError("model add: name the effects (EFFECT[,EFFECT...]) or give --best, not both")
+    effects = () if args.best else parse_effect_list(args.effect)
     vehicle = vehicle_from_args(args.vehicle)
     path = _log_path(args.log)
     out = Path(args.out)
     if out.suffix.lower() not in (".yaml", ".yml"):
         raise InputError(f"-o {out}: a vehicle file is a .yaml file")
-    with err_console.status(f"fitting {args.effect}", spinner="dots"):
-        res = add_effect(path, vehicle, args.effect, _options(args), joint=args.joint, source=str(args.log))
+    options = _options(args)
+    if args.best:
+        with err_console.status("searching the best set of effects", spinner="dots"):
+            effects = best_effects(path, vehicle, options)
+    with err_console.status(f"fitting {' + '.join(effects) or 'k_f'}", spinner="dots"):
+        res = add_effects(path, vehicle, effects, options, joint=args.joint, source=str(args.log))
     new = res.vehicle.with_changes(name=out.stem)
-    header = (f"{out.stem}: {vehicle.name} + {args.effect} fitted by `sfdeploy model add` on {path.name}\n"
+    header = (f"{out.stem}: {vehicle.name} + {res.label} fitted by `sfdeploy model add` on {path.name}\n"
               f"(provenance below; check it with: sfdeploy model check {args.log} --vehicle {out})")
     save_vehicle(new, out, header=header)
     plot = None
     if args.plot:
         ctx = res.context
+        stem = "+".join(effects) or "k_f"
         plot = str(plot_residual_time(ctx.replay.block_times, {"before": res.residual_before,
-                                                               f"with {args.effect}": res.residual_after},
+                                                               f"with {res.label}": res.residual_after},
                                       float(ctx.replay.block_times[ctx.split.val[0]]),
-                                      Path(args.plot) / f"{path.stem}_{args.effect}_before_after.png",
-                                      f"{path.name}: {vehicle.name} before and after adding {args.effect}"))
+                                      Path(args.plot) / f"{path.stem}_{stem}_before_after.png",
+                                      f"{path.name}: {vehicle.name} before and after adding {res.label}"))
     if args.json:
         print_json({**res.to_dict(), "vehicle_file": str(out), "plot": plot})
         return 0
@@ -258,7 +336,9 @@ def _print_add(res, args, vehicle, out: Path) -> None:
     from ..modelcheck.replay import GROUPS
 
     fit = res.chosen.fit
-    console.print(f"[bold]model add {res.effect}[/] — fitted {res.chosen.label} on the first "
+    if args.best:
+        console.print(f"best set of effects in {Path(args.log).name}: {' + '.join(res.effects) or 'none (k_f only)'}")
+    console.print(f"[bold]model add {res.label}[/] — fitted {res.chosen.label} on the first "
                   f"{100 * args.train_fraction:.0f}% of {Path(args.log).name}: {_params_text(fit.values)}")
     if len(res.variants) > 1:
         console.print("variants (held-out error, weighted sum of squares): " + ", ".join(

@@ -8,25 +8,34 @@ parameters are free and how they are scaled; all fits are bounded nonlinear leas
 the base model's residual RMS on the training part (:func:`channel_scales`), so every residual
 channel counts by how much of its own error a term removes.
 
+The thrust coefficient k_f is a nuisance parameter of every candidate fit: each candidate is
+fitted jointly with a scale on every rotor's thrust, and its statistics are against k_f alone
+refitted on the same channels, so a term is credited only for what it explains beyond a
+thrust-scale error (which otherwise a battery, motor or linear-thrust term absorbs).
+
 For each candidate: the fitted parameters with 1-sigma uncertainty (from the Jacobian at the
 solution), the training residual before and after, an F-test and the changes in AIC/BIC, and
 the held-out error before and after. A candidate is *significant* when its F-test p-value
-is below 0.01 divided by the number of candidates (Bonferroni), its BIC falls, and its
-held-out error falls by more than ln(n) per parameter (in weighted units); candidates are ranked
-by that held-out score, so between two terms that explain the same the simpler one wins.
+is below 0.01 divided by the number of candidates (Bonferroni), its BIC falls, its
+held-out error falls by more than ln(n) per parameter (in weighted units), and the log
+determines its parameters (:mod:`.identifiability`); candidates are ranked by that held-out
+score, so between two terms that explain the same the simpler one wins. Combinations of
+candidates: :mod:`.selection`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import optimize, special
 
 from ..errors import InputError
-from ..sim.effects import EFFECTS, validate_effects
+from ..sim.effects import EFFECTS, VehicleScale, validate_effects
+from ..vehicle import VehicleModel
 from . import CANDIDATES
+from .identifiability import identifiability
 from .replay import CHANNELS, GROUPS, Replay
 
 ALPHA = 0.01
@@ -34,6 +43,8 @@ ALPHA = 0.01
 
 K_F = "k_f"
 """The base-model thrust coefficient, refitted as a scale on every rotor's thrust."""
+K_F_LABEL = "k_f scale"
+"""Its reported value: the factor on the file's k_f."""
 
 
 @dataclass(frozen=True)
@@ -77,7 +88,8 @@ def _keyed(name: str, keys: tuple[tuple[str, int | None], ...], scales: tuple[fl
         return np.array([get(values, k, i) for k, i in keys]) / scales_a
 
     def decode(u: np.ndarray, values: dict) -> dict:
-        out = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in {**base, **values}.items()}
+        merged = {**base, **values, **(fixed or {})}  # fixed parameters stay fixed
+        out = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in merged.items()}
         for (k, i), x in zip(keys, np.asarray(u) * scales_a):
             if i is None:
                 out[k] = float(x)
@@ -94,15 +106,18 @@ def _keyed(name: str, keys: tuple[tuple[str, int | None], ...], scales: tuple[fl
 
 
 def _asymmetry_spec(rotor_directions: tuple[int, ...]) -> FitSpec:
-    """motor_asymmetry: per-motor thrust factors 1 + B u, B spanning the patterns that leave a trace.
+    """motor_asymmetry: per-motor thrust factors 1 + B u, B spanning the patterns that leave a trace and
+    are not the thrust coefficient.
 
     Scaling thrust along the spin-direction pattern changes neither the collective thrust nor the
     roll/pitch torque of an X or + frame, and the yaw moment comes from k_m omega^2 (unscaled),
-    so that pattern is not identifiable and is held at zero.
+    so that pattern is not identifiable and is held at zero. Scaling every motor alike is a change
+    of k_f, which every fit refits as a nuisance: the factors average 1.
     """
     d = np.asarray(rotor_directions, dtype=float)
-    d = d / np.linalg.norm(d)
-    basis = np.linalg.svd(np.eye(4) - np.outer(d, d))[0][:, :3]  # orthonormal complement of d
+    n = len(d)
+    held = np.stack((d / np.linalg.norm(d), np.full(n, 1.0 / np.sqrt(n))), axis=-1)
+    basis = np.linalg.svd(np.eye(n) - held @ held.T)[0][:, :n - 2]  # orthonormal complement of both
     scale = 0.05
 
     def encode(values: dict) -> np.ndarray:
@@ -112,9 +127,9 @@ def _asymmetry_spec(rotor_directions: tuple[int, ...]) -> FitSpec:
         s = np.clip(1.0 + basis @ (np.asarray(u) * scale), 0.5, 1.5)
         return {**values, "scale": [float(x) for x in s]}
 
-    return FitSpec("motor_asymmetry", tuple(f"scale[{i}]" for i in range(4)), ("",) * 4, encode, decode,
-                   lambda v: np.asarray(v["scale"], dtype=float), np.full(3, -10.0), np.full(3, 10.0),
-                   {"scale": [1.0] * 4})
+    return FitSpec("motor_asymmetry", tuple(f"scale[{i}]" for i in range(n)), ("",) * n, encode, decode,
+                   lambda v: np.asarray(v["scale"], dtype=float), np.full(n - 2, -10.0), np.full(n - 2, 10.0),
+                   {"scale": [1.0] * n})
 
 
 def _radius_bounded(spec: FitSpec, arm_length: float) -> FitSpec:
@@ -123,11 +138,14 @@ def _radius_bounded(spec: FitSpec, arm_length: float) -> FitSpec:
                    start_grid=tuple(np.minimum(g, arm_length / 0.01) for g in spec.start_grid))
 
 
-def fit_spec(name: str, rotor_directions: tuple[int, ...] = (-1, 1, -1, 1), arm_length: float = 1.0) -> FitSpec:
-    """The fit specification of a candidate effect (or of ``k_f``) for a vehicle with these rotor spin
-    directions and arm length (m)."""
+def fit_spec(name: str, vehicle: VehicleModel | None = None) -> FitSpec:
+    """The fit specification of a candidate effect (or of ``k_f``) for ``vehicle`` (its rotor spin
+    directions, arm length and nominal battery voltage; default a Crazyflie-like X frame)."""
+    rotor_directions = vehicle.rotor_directions if vehicle else (-1, 1, -1, 1)
+    arm_length = vehicle.arm_length if vehicle else 1.0
+    battery_nominal = vehicle.battery_nominal if vehicle else 4.0
     if name == K_F:
-        return FitSpec(K_F, ("k_f scale",), ("",), lambda v: np.array([(v.get("scale", 1.0) - 1.0) / 0.01]),
+        return FitSpec(K_F, (K_F_LABEL,), ("",), lambda v: np.array([(v.get("scale", 1.0) - 1.0) / 0.01]),
                        lambda u, v: {"scale": 1.0 + 0.01 * float(u[0])}, lambda v: np.array([v["scale"]]),
                        np.array([-50.0]), np.array([100.0]), {"scale": 1.0}, channels=(2,))
     specs = {
@@ -136,7 +154,9 @@ def fit_spec(name: str, rotor_directions: tuple[int, ...] = (-1, 1, -1, 1), arm_
         "ground_effect": lambda: _radius_bounded(_keyed(name, (("rotor_radius", None),), (0.01,),
                                                         fixed={"ground_z": 0.0}, neutral={"rotor_radius": 1e-3},
                                                         grid=(np.array([0.01]), np.array([0.03]))), arm_length),
-        "battery_sag": lambda: _keyed(name, (("exponent", None), ("v_nominal", None)), (1.0, 0.1),
+        # the thrust map holds at the vehicle's nominal voltage: a free v_nominal would only trade
+        # against k_f ((v/v_nominal)^exponent k_f), so the voltage's variation alone fits the exponent
+        "battery_sag": lambda: _keyed(name, (("exponent", None),), (1.0,), fixed={"v_nominal": battery_nominal},
                                       neutral={"exponent": 0.0}),
         "motor_asymmetry": lambda: _asymmetry_spec(rotor_directions),
         "latency": lambda: _keyed(name, (("delay", None),), (0.01,), neutral={"delay": 0.0},
@@ -261,7 +281,11 @@ class Problem:
 
 @dataclass
 class FitResult:
-    """One fitted term (or joint fit): parameters, uncertainty, statistics, held-out errors."""
+    """One fitted term (or joint fit): parameters, uncertainty, statistics, held-out errors.
+
+    Statistics are against the fit's *null* (the model it extends: by default the k_f-refitted
+    base model, see :func:`fit_terms`); ``n_params`` counts the parameters beyond the null's.
+    """
 
     name: str
     params: dict  # effect name -> full parameter dict (K_F: {"scale": s})
@@ -275,16 +299,24 @@ class FitResult:
     p_value: float
     d_aic: float
     d_bic: float
-    val_sse_before: float
+    val_sse_before: float  # held-out, all six channels, weighted units
     val_sse_after: float
     group_rms_before: dict  # group -> held-out RMS in physical units
     group_rms_after: dict
     channels: tuple[int, ...]
-    contribution: np.ndarray  # (n_blocks, 6) change of the predicted wrench
+    contribution: np.ndarray  # (n_blocks, 6) change of the predicted wrench against the null
+    prediction: np.ndarray  # (n_blocks, 6) the predicted wrench
+    heldout_sq: np.ndarray  # (n_val_blocks,) weighted squared residual per held-out block
     group_gain: dict  # group -> held-out sum of squares removed, in weighted units
+    unidentified: dict = field(default_factory=dict)  # effect -> why its parameters are not determined
+    n_free: int = 0  # free variables in the fit, the nuisance k_f included
     significant: bool = False
     summary: str = ""
     regime: str = ""
+
+    @property
+    def identifiable(self) -> bool:
+        return not self.unidentified
 
     @property
     def val_reduction(self) -> float:
@@ -295,7 +327,7 @@ class FitResult:
     def score(self) -> float:
         """Held-out error removed less a BIC-like price of ln(n) per parameter (n held-out values over
         all six channels): the ranking key, so a term with more parameters must explain more."""
-        return self.val_reduction - self.n_params * np.log(max(self.n_val, 2))
+        return self.val_reduction - self.n_params * price(self.n_val)
 
     @property
     def main_group(self) -> str:
@@ -309,6 +341,10 @@ class FitResult:
         before = self.group_rms_before[g]
         return 0.0 if before == 0 else 1.0 - self.group_rms_after[g] / before
 
+    def effect_values(self) -> dict:
+        """``values`` without the nuisance k_f (label -> (value, sigma, unit))."""
+        return {k: v for k, v in self.values.items() if k != K_F_LABEL}
+
     def to_dict(self) -> dict:
         return {
             "name": self.name, "params": self.params,
@@ -319,11 +355,17 @@ class FitResult:
             "heldout_sse_after": self.val_sse_after, "heldout_rms_before": self.group_rms_before,
             "heldout_rms_after": self.group_rms_after, "main_group": self.main_group,
             "heldout_reduction": self.reduction(), "heldout_score": self.score, "significant": self.significant,
+            "identifiable": self.identifiable, "not_identifiable_because": self.unidentified,
             "summary": self.summary, "regime": self.regime,
         }
 
 
-def _group_gain(before: np.ndarray, after: np.ndarray, sigma: np.ndarray) -> dict[str, float]:
+def price(n_val: int) -> float:
+    """The held-out price of one parameter, weighted units: ln(n) for n held-out values (as BIC)."""
+    return float(np.log(max(n_val, 2)))
+
+
+def group_gain(before: np.ndarray, after: np.ndarray, sigma: np.ndarray) -> dict[str, float]:
     """Per group, the sum of squares (in weighted units) removed from ``before`` to ``after`` (n, 6)."""
     b, a = (before / sigma) ** 2, (after / sigma) ** 2
     return {g: float(b[:, list(ch)].sum() - a[:, list(ch)].sum()) for g, ch in GROUPS.items()}
@@ -335,12 +377,19 @@ def group_rms(residual: np.ndarray) -> dict[str, float]:
             for g, ch in GROUPS.items()}
 
 
-def fit_terms(problem: Problem, terms: list[Term], name: str | None = None, n_tests: int = 1) -> FitResult:
-    """Fit the free terms jointly on the training blocks; statistics against the model without them."""
+def fit_terms(problem: Problem, terms: list[Term], name: str | None = None, n_tests: int = 1,
+              null: FitResult | None = None, channels: tuple[int, ...] | None = None) -> FitResult:
+    """Fit the free terms jointly on the training blocks (on ``channels``, default those they change).
+
+    Statistics (F-test, AIC/BIC on the training part; held-out error over all six channels) are
+    against ``null``, a fit of a smaller model (default: the fixed terms alone, no parameters).
+    """
     free = [t for t in terms if t.free]
     tr, va = problem.split.train, problem.split.val
-    base_pred = problem.predict([t for t in terms if not t.free])
-    channels = _channels(problem, terms, base_pred)
+    fixed_pred = problem.predict([t for t in terms if not t.free])
+    null_pred = null.prediction if null is not None else fixed_pred
+    null_free = null.n_free if null is not None else 0
+    channels = channels or _channels(problem, terms, fixed_pred)
     ch = list(channels)
     w = 1.0 / problem.sigma[ch]
 
@@ -362,8 +411,13 @@ def fit_terms(problem: Problem, terms: list[Term], name: str | None = None, n_te
     upper = np.concatenate([t.spec.upper for t in free])
     u0 = np.clip(np.concatenate([t.spec.encode(t.values) for t in free]), lower, upper)
     starts = [u0]
-    if len(free) == 1:
-        starts += [np.clip(g, lower, upper) for g in free[0].spec.start_grid]
+    grids = [t for t in free if t.spec.start_grid]
+    if len(grids) == 1:  # a nonlinear term: also start from its grid, the others where they are
+        k = sum(t.spec.size for t in free[:free.index(grids[0])])
+        for g in grids[0].spec.start_grid:
+            s0 = u0.copy()
+            s0[k:k + g.size] = g
+            starts.append(np.clip(s0, lower, upper))
     starts = [_gauss_newton_step(residual, s, tr, lower, upper) for s in starts]
     costs = [float((residual(s, tr) ** 2).sum()) for s in starts]
     u_start = starts[int(np.argmin(costs))]
@@ -371,16 +425,18 @@ def fit_terms(problem: Problem, terms: list[Term], name: str | None = None, n_te
                                  diff_step=1e-4, max_nfev=60 * (len(u0) + 1))
     # a variable pressed against a bound sits there (not a rounding-noise distance inside it)
     near = 1e-5 * (upper - lower)
-    u = np.where(sol.x - lower < near, lower, np.where(upper - sol.x < near, upper, sol.x))
+    at_lower, at_upper = sol.x - lower < near, upper - sol.x < near
+    u = np.where(at_lower, lower, np.where(at_upper, upper, sol.x))
     fitted = unpack(u)
     pred = problem.predict(fitted)
-    r_before = ((problem.measured - base_pred)[:, ch] * w)
+    r_before = ((problem.measured - null_pred)[:, ch] * w)
     r_after = ((problem.measured - pred)[:, ch] * w)
     n = len(tr) * len(ch)
-    p = int(u.size)
+    p_total = int(u.size)
+    p = max(p_total - null_free, 1)
     rss0 = float((r_before[tr] ** 2).sum())
     rss1 = float((r_after[tr] ** 2).sum())
-    dof = max(n - p, 1)
+    dof = max(n - p_total, 1)
     f_stat = max(rss0 - rss1, 0.0) / p / max(rss1 / dof, 1e-300)
     p_value = float(special.fdtrc(p, dof, f_stat))  # F-distribution survival function
     d_aic = n * np.log(max(rss1, 1e-300) / max(rss0, 1e-300)) + 2 * p
@@ -390,28 +446,33 @@ def fit_terms(problem: Problem, terms: list[Term], name: str | None = None, n_te
     J = _jacobian(residual, u, tr, upper, 1e-4 * np.maximum(1.0, np.abs(u)))
     cov_u = np.linalg.pinv(J.T @ J) * rss1 / dof
     values = _reported(fitted, free, u, cov_u)
-    val_before = float((r_before[va] ** 2).sum())
-    val_after = float((r_after[va] ** 2).sum())
+    all_before = (problem.measured - null_pred)[va] / problem.sigma
+    all_after = (problem.measured - pred)[va] / problem.sigma
     params = {t.spec.name: t.values for t in fitted if t.free}
+    unidentified = identifiability(free, [f for f in fitted if f.free], values, J, at_lower | at_upper,
+                                   VehicleScale.of(problem.replay.vehicle))
     res = FitResult(
-        name=name or "+".join(t.spec.name for t in free), params=params, values=values, n_params=p, n_train=n,
-        n_val=len(va) * len(CHANNELS),
+        name=name or "+".join(t.spec.name for t in free if t.spec.name != K_F) or K_F, params=params,
+        values=values, n_params=p, n_train=n, n_val=len(va) * len(CHANNELS),
         rss_before=rss0, rss_after=rss1, f_stat=float(f_stat), p_value=p_value, d_aic=float(d_aic),
-        d_bic=float(d_bic), val_sse_before=val_before, val_sse_after=val_after,
-        group_rms_before=group_rms((problem.measured - base_pred)[va]),
+        d_bic=float(d_bic), val_sse_before=float((all_before ** 2).sum()), val_sse_after=float((all_after ** 2).sum()),
+        group_rms_before=group_rms((problem.measured - null_pred)[va]),
         group_rms_after=group_rms((problem.measured - pred)[va]), channels=channels,
-        contribution=pred - base_pred,
-        group_gain=_group_gain((problem.measured - base_pred)[va], (problem.measured - pred)[va], problem.sigma))
-    res.significant = bool(p_value < ALPHA / max(n_tests, 1) and d_bic < 0 and res.score > 0)
-    if len(free) == 1 and free[0].spec.name in EFFECTS:
-        cls = EFFECTS[free[0].spec.name]
+        contribution=pred - null_pred, prediction=pred, heldout_sq=(all_after ** 2).sum(-1),
+        group_gain=group_gain((problem.measured - null_pred)[va], (problem.measured - pred)[va], problem.sigma),
+        unidentified=unidentified, n_free=p_total)
+    res.significant = bool(p_value < ALPHA / max(n_tests, 1) and d_bic < 0 and res.score > 0 and res.identifiable)
+    effects = [t.spec.name for t in free if t.spec.name in EFFECTS]
+    if len(effects) == 1:
+        cls = EFFECTS[effects[0]]
         res.summary, res.regime = cls.summary, cls.regime
     return res
 
 
 def _channels(problem: Problem, terms: list[Term], base_pred: np.ndarray) -> tuple[int, ...]:
     """The channels the free terms are fitted on: each term's own (``FitSpec.channels``) or those its
-    parameters change (probed with a unit step of every free variable)."""
+    parameters change (probed with a unit step of every free variable, against ``base_pred``, the
+    prediction with the fixed terms alone)."""
     out: set[int] = set()
     for i, t in enumerate(terms):
         if not t.free:
@@ -452,6 +513,12 @@ def _jacobian(residual: Callable, u: np.ndarray, idx: np.ndarray, upper: np.ndar
     return J
 
 
+def _prefix(spec: FitSpec, free: list[Term]) -> str:
+    """Reported labels name their effect when several effects are fitted together (k_f's label is unique)."""
+    effects = [t for t in free if t.spec.name != K_F]
+    return "" if spec.name == K_F or len(effects) <= 1 else f"{spec.name}."
+
+
 def _reported(fitted: list[Term], free: list[Term], u: np.ndarray, cov_u: np.ndarray) -> dict:
     """label -> (value, sigma, unit), sigma by the delta method through each spec's report()."""
     out = {}
@@ -469,7 +536,7 @@ def _reported(fitted: list[Term], free: list[Term], u: np.ndarray, cov_u: np.nda
             up[j] += h
             jac[:, j] = (t.spec.report(t.spec.decode(up, t.values)) - v0) / h
         sig = np.sqrt(np.maximum(np.diag(jac @ cov @ jac.T), 0.0))
-        prefix = "" if len(free) == 1 else f"{t.spec.name}."
+        prefix = _prefix(t.spec, free)
         for label, unit, val, s in zip(t.spec.labels, t.spec.units, v0, sig):
             out[prefix + label] = (float(val), float(s), unit)
         i += k
@@ -483,7 +550,8 @@ def _reported(fitted: list[Term], free: list[Term], u: np.ndarray, cov_u: np.nda
 
 @dataclass
 class Ranking:
-    """Every candidate's fit, best first, and the ones that could not be tried (with the reason)."""
+    """Every candidate's fit (each jointly with k_f, against k_f alone), best first, and the ones that
+    could not be tried (with the reason)."""
 
     results: list[FitResult]
     skipped: dict[str, str]
@@ -505,24 +573,33 @@ class Ranking:
     def best_for(self, group: str) -> FitResult | None:
         """The significant candidate that removes the most held-out error of ``group``."""
         def gain(r: FitResult) -> float:
-            return r.group_gain[group] - r.n_params * np.log(max(r.n_val, 2))
+            return r.group_gain[group] - r.n_params * price(r.n_val)
 
         sig = [r for r in self.significant if gain(r) > 0]
         return max(sig, key=gain) if sig else None
 
 
 def start_values(spec: FitSpec, replay: Replay) -> dict:
-    """Where a candidate's fit starts: its neutral parameters (battery_sag: exponent 1 about the median
-    measured voltage, where the neutral exponent 0 leaves v_nominal undetermined)."""
+    """Where a candidate's fit starts: its neutral parameters (battery_sag: exponent 1, where the
+    neutral exponent 0 is a flat spot of nothing to fit)."""
     values = dict(spec.neutral)
     if spec.name == "battery_sag":
-        values.update(exponent=1.0, v_nominal=float(np.median(replay.vbat.numpy())))
+        values.update(exponent=1.0)
     return values
 
 
-def rank_candidates(problem: Problem, candidates: tuple[str, ...] = CANDIDATES,
-                    progress: Callable[[str], None] | None = None) -> Ranking:
-    """Fit every candidate alone (not already in the model) and rank by held-out error removed."""
+def k_f_term(scale: float = 1.0) -> Term:
+    """The thrust-coefficient nuisance: a free scale on every rotor's thrust."""
+    return Term(fit_spec(K_F), {"scale": scale})
+
+
+def fit_k_f(problem: Problem, channels: tuple[int, ...] | None = None) -> FitResult:
+    """k_f alone (on its own channel, the vertical force, or on ``channels``) against the file's value."""
+    return fit_terms(problem, [k_f_term()], name=K_F, channels=channels)
+
+
+def eligible(problem: Problem, candidates: tuple[str, ...] = CANDIDATES) -> tuple[list[FitSpec], dict[str, str]]:
+    """The specs of the candidates this log can test, and why the others cannot be tried."""
     replay = problem.replay
     skipped: dict[str, str] = {}
     todo = []
@@ -530,7 +607,7 @@ def rank_candidates(problem: Problem, candidates: tuple[str, ...] = CANDIDATES,
         if name in problem.base_effects:
             skipped[name] = "already in the model"
             continue
-        spec = fit_spec(name, replay.vehicle.rotor_directions, replay.vehicle.arm_length)
+        spec = fit_spec(name, replay.vehicle)
         if spec.needs_motors and replay.inputs != "motors":
             skipped[name] = "rotor speeds are measured (a command delay does not change them)"
             continue
@@ -541,10 +618,29 @@ def rank_candidates(problem: Problem, candidates: tuple[str, ...] = CANDIDATES,
             skipped[name] = "no battery voltage in the log"
             continue
         todo.append(spec)
+    return todo, skipped
+
+
+def rank_candidates(problem: Problem, reference: FitResult, candidates: tuple[str, ...] = CANDIDATES,
+                    progress: Callable[[str], None] | None = None) -> Ranking:
+    """Fit every candidate alone (not already in the model) jointly with the nuisance k_f, starting from
+    ``reference`` (k_f alone), and rank by held-out error removed beyond a refitted k_f.
+
+    Each candidate's null is k_f alone fitted on the same channels, so a candidate is credited only
+    for what it explains beyond the thrust scale."""
+    todo, skipped = eligible(problem, candidates)
+    scale = reference.params[K_F]["scale"]
+    nulls: dict[tuple[int, ...], FitResult] = {}
+    base = problem.predict([])
     results = []
     for spec in todo:
         if progress is not None:
             progress(spec.name)
-        results.append(fit_terms(problem, [Term(spec, start_values(spec, replay))], n_tests=len(todo)))
+        terms = [Term(spec, start_values(spec, problem.replay)), k_f_term(scale)]
+        channels = _channels(problem, terms, base)
+        if channels not in nulls:
+            nulls[channels] = fit_k_f(problem, channels)
+        results.append(fit_terms(problem, terms, name=spec.name, n_tests=len(todo), null=nulls[channels],
+                                 channels=channels))
     results.sort(key=lambda r: (not r.significant, -r.score))
     return Ranking(results, skipped)

@@ -3,7 +3,8 @@
 :func:`model_check` reads a log (our CSV or a Crazyflie uSD log), replays its inputs through
 the model (:mod:`.replay`), reports the one-step force/torque errors and the open-loop
 velocity/attitude errors, breaks the residual down by regime (:mod:`.regimes`), checks the
-thrust coefficient k_f, and fits and ranks the candidate missing effects (:mod:`.candidates`).
+thrust coefficient k_f, fits and ranks the candidate missing effects (:mod:`.candidates`), each
+jointly with k_f as a nuisance, and searches the best set of effects (:mod:`.selection`).
 """
 
 from __future__ import annotations
@@ -19,10 +20,11 @@ import torch
 from ..logs import FlightLog, read_any_log
 from ..sim.effects import validate_effects
 from ..vehicle import VehicleModel
-from .candidates import CANDIDATES, K_F, FitResult, Problem, Ranking, Split, Term, channel_scales, fit_spec, \
-    fit_terms, group_rms, rank_candidates
+from .candidates import CANDIDATES, K_F, K_F_LABEL, FitResult, Problem, Ranking, Split, channel_scales, eligible, \
+    fit_k_f, group_rms, rank_candidates
 from .regimes import RegimeBin, breakdown, regime_variables, where_it_shows, worst
 from .replay import CHANNEL_UNITS, CHANNELS, Measured, OpenLoop, Replay, measured_from_log, open_loop
+from .selection import Selection, best_set
 
 K_F_TOLERANCE = 0.02
 """A refitted k_f further than this fraction from the file's, and significant, is reported as a mismatch."""
@@ -42,7 +44,8 @@ class Options:
 
 @dataclass
 class Context:
-    """A log prepared for checking: the replay, the train/held-out split, the channel weight scales."""
+    """A log prepared for checking: the replay, the train/held-out split, the channel weight scales and
+    the reference fit (k_f alone, the model every candidate extends)."""
 
     meas: Measured
     replay: Replay
@@ -50,6 +53,7 @@ class Context:
     sigma: np.ndarray
     problem: Problem
     options: Options
+    reference: FitResult
 
 
 def load_measured(log: str | Path | FlightLog, vehicle: VehicleModel) -> Measured:
@@ -60,16 +64,19 @@ def load_measured(log: str | Path | FlightLog, vehicle: VehicleModel) -> Measure
 
 
 def prepare(log: str | Path | FlightLog | Measured, vehicle: VehicleModel, options: Options = Options()) -> Context:
-    """Replay ``log`` through ``vehicle`` (with its own effects) and set up the fitting problem."""
+    """Replay ``log`` through ``vehicle`` (with its own effects) and set up the fitting problem.
+
+    The channels are weighted by the residual of the model with k_f refitted (a thrust-scale error
+    would otherwise set the weight of the vertical force and hide every smaller term there)."""
     meas = log if isinstance(log, Measured) else load_measured(log, vehicle)
     replay = Replay(vehicle, meas, inputs=options.inputs, block=options.block)
     split = Split.of(replay, options.train_fraction)
-    effects = dict(vehicle.effects)
-    problem = Problem(replay, split, np.ones(6), effects)
-    base = problem.predict([])
-    sigma = channel_scales((problem.measured - base)[split.train], vehicle.mass, np.diag(np.asarray(vehicle.inertia)))
-    problem.sigma = sigma
-    return Context(meas, replay, split, sigma, problem, options)
+    problem = Problem(replay, split, np.ones(6), dict(vehicle.effects))
+    inertia = np.diag(np.asarray(vehicle.inertia))
+    problem.sigma = channel_scales((problem.measured - problem.predict([]))[split.train], vehicle.mass, inertia)
+    refitted = fit_k_f(problem)
+    problem.sigma = channel_scales((problem.measured - refitted.prediction)[split.train], vehicle.mass, inertia)
+    return Context(meas, replay, split, problem.sigma, problem, options, fit_k_f(problem))
 
 
 @dataclass
@@ -94,7 +101,9 @@ class CheckReport:
     worst: dict[str, RegimeBin]
     k_f: FitResult
     ranking: Ranking
+    selection: Selection
     shows_in: dict[str, RegimeBin | None]
+    set_shows_in: dict[str, RegimeBin | None]  # member of the best set -> where its part is largest
     residual: np.ndarray  # (n_blocks, 6) measured - model
     block_times: np.ndarray
     variables: dict[str, np.ndarray]
@@ -102,7 +111,12 @@ class CheckReport:
 
     @property
     def k_f_mismatch(self) -> bool:
-        return self.k_f.significant and abs(self.k_f.values["k_f scale"][0] - 1.0) > K_F_TOLERANCE
+        return self.k_f.significant and abs(self.k_f_scale - 1.0) > K_F_TOLERANCE
+
+    @property
+    def k_f_scale(self) -> float:
+        """This log's k_f as a factor on the file's."""
+        return self.k_f.values[K_F_LABEL][0]
 
     def to_dict(self) -> dict:
         ranking = []
@@ -120,6 +134,7 @@ class CheckReport:
             "regimes": [r.to_dict() for r in self.regimes],
             "worst_regimes": {g: r.to_dict() for g, r in self.worst.items()},
             "k_f": {**self.k_f.to_dict(), "mismatch": self.k_f_mismatch},
+            "best_set": self.selection.to_dict(),
             "candidates": ranking, "skipped": self.ranking.skipped,
             "top_candidate": None if top is None else top.name,
             "rivals_of_top": [] if top is None else [r.name for r in self.ranking.rivals(top)],
@@ -176,11 +191,9 @@ def _model_check(log, vehicle: VehicleModel, options: Options, progress) -> Chec
     ol = open_loop(replay, validate_effects(vehicle.effects), horizon=options.horizon, every=options.every)
     variables = regime_variables(replay)
     rows = breakdown(variables, residual)
-    if progress:
-        progress(K_F)
-    spec = fit_spec(K_F)
-    k_f = fit_terms(problem, [Term(spec, dict(spec.neutral))], name=K_F)
-    ranking = rank_candidates(problem, options.candidates, progress=progress)
+    ranking = rank_candidates(problem, ctx.reference, options.candidates, progress=progress)
+    specs = {spec.name: spec for spec in eligible(problem, options.candidates)[0]}
+    selection = best_set(problem, ctx.reference, ranking.results, specs, progress=progress)
     shows = {r.name: where_it_shows(variables, r.contribution) for r in ranking.results}
     times = replay.block_times
     return CheckReport(
@@ -188,7 +201,9 @@ def _model_check(log, vehicle: VehicleModel, options: Options, progress) -> Chec
         rate_hz=1.0 / ctx.meas.dt, duration=ctx.meas.duration, samples=len(ctx.meas.t),
         blocks=len(replay._block_index), block_s=replay.block_len * ctx.meas.dt, notes=list(ctx.meas.notes),
         effects_in_model=dict(vehicle.effects), one_step=one_step_table(replay, residual, problem.measured),
-        heldout_rms=group_rms(residual[split.val]), open_loop=ol, regimes=rows, worst=worst(rows), k_f=k_f,
-        ranking=ranking, shows_in=shows, residual=residual, block_times=times, variables=variables,
+        heldout_rms=group_rms(residual[split.val]), open_loop=ol, regimes=rows, worst=worst(rows),
+        k_f=ctx.reference, ranking=ranking, selection=selection, shows_in=shows,
+        set_shows_in={m.effect: where_it_shows(variables, m.contribution) for m in selection.shares},
+        residual=residual, block_times=times, variables=variables,
         train_end=float(times[split.train[-1]]) if len(split.train) else 0.0)
 

@@ -1,11 +1,13 @@
-"""``model add EFFECT``: refit the model with an effect added and write the new vehicle file.
+"""``model add EFFECT[,EFFECT...]`` / ``model add --best``: refit the model with effects added and write
+the new vehicle file.
 
-The effect is fitted on the first part of the log, alone and jointly with the parameters
-already fitted (the thrust coefficient k_f and the effects already in the vehicle file);
-the variant with the lowest held-out error wins, a more complex one only if it is at least
-1 % better. The new vehicle file carries the effect in its ``effects:`` mapping, so the
-simulator, training and ``fly`` use it, and records provenance (log, date, method, held-out
-error before and after) for every value it changed.
+The effects (one, several, or the best set that ``model check`` finds, :mod:`.selection`) are
+fitted together on the first part of the log, alone and jointly with the parameters already
+fitted (the thrust coefficient k_f and the effects already in the vehicle file); the variant
+with the lowest held-out error wins, a more complex one only if it is at least 1 % better. With
+no effect (the best set is empty) only k_f is refitted. The new vehicle file carries the effects
+in its ``effects:`` mapping, so the simulator, training and ``fly`` use them, and records
+provenance (log, date, method, held-out error before and after) for every value it changed.
 """
 
 from __future__ import annotations
@@ -18,8 +20,8 @@ import numpy as np
 from ..errors import InputError
 from ..sim.effects import EFFECTS, validate_effects
 from ..vehicle import ThrustMap, VehicleModel
-from .candidates import CANDIDATES, K_F, FitResult, Term, fit_spec, fit_terms, group_rms, start_values
-from .check import Context, Options, prepare, single_thread
+from .candidates import CANDIDATES, K_F, FitResult, Term, fit_spec, fit_terms, group_rms, k_f_term, start_values
+from .check import Context, Options, model_check, prepare, single_thread
 from .replay import GROUPS, OpenLoop, open_loop
 
 PARSIMONY = 0.01
@@ -39,7 +41,7 @@ class Variant:
 class AddResult:
     """The chosen fit, the alternatives, the errors before and after, and the new vehicle."""
 
-    effect: str
+    effects: tuple[str, ...]
     chosen: Variant
     variants: list[Variant]
     vehicle: VehicleModel
@@ -56,12 +58,17 @@ class AddResult:
         b = self.heldout_before[group]
         return 0.0 if b == 0 else 1.0 - self.heldout_after[group] / b
 
+    @property
+    def label(self) -> str:
+        """``rotor_drag + induced_inflow`` (``k_f`` when only the thrust coefficient was refitted)."""
+        return " + ".join(self.effects) or K_F
+
     def to_dict(self) -> dict:
         ol_b, ol_a = self.open_loop_before.to_dict(), self.open_loop_after.to_dict()
         return {
-            "effect": self.effect, "chosen": self.chosen.label,
+            "added": list(self.effects), "chosen": self.chosen.label,
             "variants": [{"label": v.label, "heldout_sse": v.heldout_sse, **v.fit.to_dict()} for v in self.variants],
-            "params": self.vehicle.effects.get(self.effect), "effects": self.vehicle.effects,
+            "params": {e: self.vehicle.effects.get(e) for e in self.effects}, "effects": self.vehicle.effects,
             "k_f": self.vehicle.k_f, "k_f_scale": self.k_f_scale,
             "heldout_rms_before": self.heldout_before, "heldout_rms_after": self.heldout_after,
             "heldout_reduction": {g: self.reduction(g) for g in GROUPS},
@@ -76,53 +83,75 @@ def _heldout_sse(ctx: Context, fit: FitResult, base: np.ndarray) -> float:
     return float((r ** 2).sum())
 
 
-def add_effect(log, vehicle: VehicleModel, effect: str, options: Options = Options(), joint: str = "auto",
-               source: str | None = None) -> AddResult:
-    """Fit ``effect`` to ``log`` on top of ``vehicle`` and build the vehicle with it.
+def parse_effect_list(text: str) -> tuple[str, ...]:
+    """``rotor_drag,induced_inflow`` -> the effect names, each one the model check can fit, none twice."""
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise InputError("model add: no effect named (give EFFECT[,EFFECT...] or --best)")
+    for n in names:
+        if n not in CANDIDATES:
+            raise InputError(f"effect {n!r}: not one the model check can fit (known: {', '.join(CANDIDATES)})")
+    if len(set(names)) != len(names):
+        raise InputError(f"model add {text}: an effect named twice")
+    return names
 
-    joint: ``auto`` (choose by held-out error), ``none`` (the effect alone) or ``all`` (jointly with
-    k_f and the effects already in the file).
+
+def best_effects(log, vehicle: VehicleModel, options: Options = Options()) -> tuple[str, ...]:
+    """The best set of effects ``model check`` finds in ``log`` for ``vehicle`` (maybe empty)."""
+    return model_check(log, vehicle, options).selection.chosen.members
+
+
+def add_effects(log, vehicle: VehicleModel, effects: tuple[str, ...] | list[str], options: Options = Options(),
+                joint: str = "auto", source: str | None = None) -> AddResult:
+    """Fit ``effects`` (together) to ``log`` on top of ``vehicle`` and build the vehicle with them.
+
+    joint: ``auto`` (choose by held-out error), ``none`` (the effects alone) or ``all`` (jointly with
+    k_f and the effects already in the file). No effects: k_f alone is refitted.
     """
     with single_thread():
-        return _add_effect(log, vehicle, effect, options, joint, source)
+        return _add_effects(log, vehicle, tuple(effects), options, joint, source)
 
 
-def _add_effect(log, vehicle: VehicleModel, effect: str, options: Options, joint: str, source: str | None
-                ) -> AddResult:
-    if effect not in CANDIDATES:
-        raise InputError(f"effect {effect!r}: not one the model check can fit "
-                         f"(known: {', '.join(CANDIDATES)})")
+def _add_effects(log, vehicle: VehicleModel, effects: tuple[str, ...], options: Options, joint: str,
+                 source: str | None) -> AddResult:
+    for effect in effects:
+        if effect not in CANDIDATES:
+            raise InputError(f"effect {effect!r}: not one the model check can fit "
+                             f"(known: {', '.join(CANDIDATES)})")
     if joint not in ("auto", "none", "all"):
         raise InputError(f"--joint {joint!r}: expected auto, none or all")
-    base_effects = {k: v for k, v in vehicle.effects.items() if k != effect}
+    if not effects and joint == "none":
+        raise InputError("model add: no effect to fit and --joint none (nothing to refit)")
+    base_effects = {k: v for k, v in vehicle.effects.items() if k not in effects}
     work = vehicle.with_changes(effects=base_effects)
     ctx = prepare(log, work, options)
-    spec = fit_spec(effect, vehicle.rotor_directions, vehicle.arm_length)
-    if spec.needs_motors and ctx.replay.inputs != "motors":
-        raise InputError(f"{effect}: the log's rotor speeds are measured, so a command delay does not change them; "
-                         "use --inputs motors to fit it from the motor commands")
-    start = dict(vehicle.effects[effect]) if effect in vehicle.effects else start_values(spec, ctx.replay)
-    new = Term(spec, start)
-    k_f = Term(fit_spec(K_F), {"scale": 1.0})
-    refit_existing = [Term(fit_spec(n, vehicle.rotor_directions, vehicle.arm_length), dict(p))
-                      for n, p in base_effects.items()
+    new = []
+    for effect in effects:
+        spec = fit_spec(effect, vehicle)
+        if spec.needs_motors and ctx.replay.inputs != "motors":
+            raise InputError(f"{effect}: the log's rotor speeds are measured, so a command delay does not change "
+                             "them; use --inputs motors to fit it from the motor commands")
+        start = dict(vehicle.effects[effect]) if effect in vehicle.effects else start_values(spec, ctx.replay)
+        new.append(Term(spec, start))
+    refit_existing = [Term(fit_spec(n, vehicle), dict(p)) for n, p in base_effects.items()
                       if n in CANDIDATES and not fit_spec(n).needs_motors]
-    plans = [("alone", [new])]
+    plans = [("alone", new)] if new else []
     if joint != "none":
-        plans.append(("with k_f", [new, k_f]))
+        plans.append(("with k_f", [*new, k_f_term()]))
         if refit_existing:
             plans.append(("with k_f and " + ", ".join(t.spec.name for t in refit_existing),
-                          [new, k_f, *refit_existing]))
+                          [*new, k_f_term(), *refit_existing]))
     if joint == "all":
         plans = plans[-1:]
     problem = ctx.problem
+    name = " + ".join(effects) or K_F
     # the terms refitted jointly leave the base model; fixed ones stay in it
     variants = []
     for label, terms in plans:
         refitted = {t.spec.name for t in terms}
         problem.base_effects = {n: p for n, p in base_effects.items() if n not in refitted}
         base = problem.predict([])
-        fit = fit_terms(problem, terms, name=effect)
+        fit = fit_terms(problem, terms, name=name)
         variants.append(Variant(label, fit, _heldout_sse(ctx, fit, base)))
     chosen = variants[0]
     for v in variants[1:]:
@@ -139,13 +168,13 @@ def _add_effect(log, vehicle: VehicleModel, effect: str, options: Options, joint
     va = ctx.split.val
     before = group_rms((problem.measured - pred_before)[va])
     after = group_rms((problem.measured - pred_after)[va])
-    new_vehicle = _new_vehicle(vehicle, effect, after_effects, scale, chosen, before, after, ctx,
+    new_vehicle = _new_vehicle(vehicle, effects, after_effects, scale, chosen, before, after, ctx,
                                source or ctx.meas.name)
     held = ctx.replay.t.numpy() >= float(ctx.replay.block_times[va[0]]) if len(va) else None
     ol_before = open_loop(ctx.replay, validate_effects(base_effects), horizon=options.horizon, every=options.every, sel=held)
     ol_after = open_loop(ctx.replay, validate_effects(after_effects), k_f_scale=scale, horizon=options.horizon,
                          every=options.every, sel=held)
-    return AddResult(effect, chosen, variants, new_vehicle, before, after, ol_before, ol_after, ctx, scale,
+    return AddResult(effects, chosen, variants, new_vehicle, before, after, ol_before, ol_after, ctx, scale,
                      problem.measured - pred_before, problem.measured - pred_after)
 
 
@@ -166,24 +195,23 @@ def battery_voltage_model(ctx: Context) -> dict:
     return out
 
 
-def _new_vehicle(vehicle: VehicleModel, effect: str, effects: dict, scale: float, chosen: Variant,
+def _new_vehicle(vehicle: VehicleModel, added: tuple[str, ...], effects: dict, scale: float, chosen: Variant,
                  before: dict, after: dict, ctx: Context, source: str) -> VehicleModel:
     fit = chosen.fit
-    params = dict(effects[effect])
-    if effect == "battery_sag":
-        params.update(battery_voltage_model(ctx))
-        effects = {**effects, effect: params}
-    group = fit.main_group
+    if "battery_sag" in added:
+        effects = {**effects, "battery_sag": {**effects["battery_sag"], **battery_voltage_model(ctx)}}
+    group = max(GROUPS, key=lambda g: 0.0 if before[g] == 0 else 1.0 - after[g] / before[g])
     today = datetime.date.today().isoformat()
     red = 0.0 if before[group] == 0 else 1.0 - after[group] / before[group]
-    method = (f"sfdeploy model add {effect} ({chosen.label}): least squares on the force/torque residual of "
-              f"the first {100 * ctx.options.train_fraction:.0f}% of the log; held-out {group} error "
-              f"{before[group]:.3g} -> {after[group]:.3g} ({100 * red:.0f}% lower)")
+    method = (f"sfdeploy model add {','.join(added) or '(k_f only)'} ({chosen.label}): least squares on the "
+              f"force/torque residual of the first {100 * ctx.options.train_fraction:.0f}% of the log; held-out "
+              f"{group} error {before[group]:.3g} -> {after[group]:.3g} ({100 * red:.0f}% lower)")
     provenance = dict(vehicle.provenance)
-    provenance[f"effects.{effect}"] = {"source": source, "date": today, "method": method}
+    for effect in added:
+        provenance[f"effects.{effect}"] = {"source": source, "date": today, "method": method}
     changes: dict = {"effects": effects, "provenance": provenance}
     for name in fit.params:
-        if name not in (effect, K_F):
+        if name not in (*added, K_F):
             provenance[f"effects.{name}"] = {"source": source, "date": today, "method": f"refitted jointly: {method}"}
     if K_F in fit.params:
         changes["k_f"] = vehicle.k_f * scale

@@ -60,8 +60,9 @@ HIDDEN_EFFECT_EXAMPLES: dict[str, tuple[dict, str, str]] = {
     "ground_effect": ({"ground_effect": {"rotor_radius": 0.023}}, "hops", "auto"),  # +9 % at 2 cm
     "battery_sag": ({"battery_sag": {"v_full": 4.15, "drain": 0.004, "load_drop": 0.3, "v_nominal": 4.0,
                                      "exponent": 1.8}}, "agile3d", "auto"),  # 4.1 -> 3.7 V: -17 % thrust
-    # one weak motor (a chipped propeller): 6 % less thrust; mixed with the pattern no log can see (the
-    # spin-direction pattern, see candidates.py) the tool reports (0.985, 0.955, 0.985, 1.015)
+    # one weak motor (a chipped propeller): 6 % less thrust; less the patterns no log can tell from others
+    # (the spin-direction pattern, and the uniform one that is k_f's, see candidates.py) the tool reports
+    # (1, 0.97, 1, 1.03) and k_f x 0.985
     "motor_asymmetry": ({"motor_asymmetry": {"scale": [1.0, 0.94, 1.0, 1.0]}}, "agile3d", "auto"),
     "latency": ({"latency": {"delay": 0.03}}, "agile3d", "motors"),  # 30 ms command delay
     "thrust_linear_term": ({"thrust_linear_term": {"k_lin": 2.0e-6}}, "agile3d", "auto"),  # 5 % of hover thrust

@@ -33,8 +33,61 @@ from ..validation import short
 
 
 @dataclass(frozen=True)
+class VehicleScale:
+    """The sizes of a vehicle that a parameter's plausible range is measured in, so that one range
+    fits a 30 g Crazyflie and a 1.5 kg quadrotor alike.
+
+    ``mass`` kg; ``weight`` N; ``arm_length`` m; ``battery_nominal`` V; ``per_rotor_speed`` =
+    mass / (sum of the rotor speeds at hover), kg/(rad/s) (a drag coefficient in N/((rad/s)(m/s))
+    divided by it is the deceleration per m/s at hover, 1/s); ``hover_thrust_per_rad_s`` = k_f x
+    the hover rotor speed, N/(rad/s) (a linear thrust term divided by it is a fraction of the hover
+    thrust); ``one`` = 1 (a range in the parameter's own unit).
+    """
+
+    mass: float
+    weight: float
+    arm_length: float
+    battery_nominal: float
+    per_rotor_speed: float
+    hover_thrust_per_rad_s: float
+    one: float = 1.0
+
+    @staticmethod
+    def of(vehicle) -> "VehicleScale":
+        """The scale of a :class:`~sfdeploy.vehicle.VehicleModel` (thrust k_f omega^2 per rotor)."""
+        n = len(vehicle.rotor_directions)
+        omega = math.sqrt(vehicle.weight / (n * vehicle.k_f))
+        return VehicleScale(vehicle.mass, vehicle.weight, vehicle.arm_length, vehicle.battery_nominal,
+                            vehicle.mass / (n * omega), vehicle.k_f * omega)
+
+
+@dataclass(frozen=True)
+class Plausible:
+    """The physically plausible range of a parameter: ``lo..hi`` times the vehicle size ``per`` (an
+    attribute of :class:`VehicleScale`), ``meaning`` says what that ratio is (with its unit). A fitted
+    value outside it is a term absorbing something else, not the physics the effect describes."""
+
+    lo: float
+    hi: float
+    per: str = "one"
+    meaning: str = ""
+
+    def problem(self, label: str, value: float, unit: str, scale: VehicleScale) -> str | None:
+        """None if ``value`` is plausible, else why not (one phrase; ``unit`` printed after numbers, with
+        its leading space)."""
+        ratio = value / getattr(scale, self.per)
+        if self.lo <= ratio <= self.hi:
+            return None
+        if self.per == "one":
+            return f"{label} = {value:.3g}{unit} is outside the plausible {self.lo:g}..{self.hi:g}{unit}"
+        return (f"{label} = {value:.3g}{unit} is {self.meaning} of {ratio:.3g}, outside the plausible "
+                f"{self.lo:g}..{self.hi:g}")
+
+
+@dataclass(frozen=True)
 class Param:
-    """One effect parameter: default, plausible range, unit and length (1 = scalar)."""
+    """One effect parameter: default, allowed range (``lo..hi``: values the simulator accepts), unit,
+    length (1 = scalar) and the physically plausible range (:class:`Plausible`, per element)."""
 
     default: float | tuple[float, ...]
     lo: float
@@ -42,6 +95,7 @@ class Param:
     unit: str
     size: int = 1
     doc: str = ""
+    plausible: Plausible | None = None
 
 
 @dataclass
@@ -71,6 +125,7 @@ class Effect:
     summary: ClassVar[str]
     regime: ClassVar[str] = ""
     params: ClassVar[dict[str, Param]] = {}
+    lumped: ClassVar[bool] = False  # a catch-all that overlaps physical effects (the model check prefers those)
 
     def __init__(self, **values: float | list[float] | tuple[float, ...]):
         self.values: dict[str, float | tuple[float, ...]] = {}
@@ -81,6 +136,23 @@ class Effect:
             raise InputError(
                 f"{self.name}.{bad}: unknown parameter (known: {', '.join(self.params) or 'none'})"
             )
+
+    @classmethod
+    def implausible(cls, values: dict, scale: VehicleScale) -> list[str]:
+        """Why parameter ``values`` (a ``{key: value}`` subset) are physically implausible for a vehicle of
+        this ``scale``: one phrase per parameter outside its documented plausible range."""
+        out = []
+        for key, value in values.items():
+            spec = cls.params[key]
+            if spec.plausible is None:
+                continue
+            items = [(key, value)] if spec.size == 1 else [(f"{key}[{i}]", v) for i, v in enumerate(value)]
+            for label, v in items:
+                unit = f" {spec.unit}" if spec.unit else ""
+                if (why := spec.plausible.problem(label, float(v), unit, scale)) is not None:
+                    out.append(why)
+                    break
+        return out
 
     def __getattr__(self, key: str):
         values = self.__dict__.get("values", {})
@@ -149,7 +221,8 @@ class RotorDrag(Effect):
     summary = ("blade flapping and induced drag: each spinning rotor pushes back against the "
                "in-plane airspeed, F_xy = -k_d (sum omega) v_body,xy")
     regime = "grows with horizontal speed"
-    params = {"k_d": Param(1.8e-6, 0.0, 1e-3, "N/((rad/s)(m/s))", doc="rotor drag coefficient")}
+    params = {"k_d": Param(1.8e-6, 0.0, 1e-3, "N/((rad/s)(m/s))", doc="rotor drag coefficient",
+                          plausible=Plausible(0.0, 2.0, "per_rotor_speed", "a deceleration per m/s at hover (1/s)"))}
 
     def force_body(self, x: EffectInputs) -> torch.Tensor:
         return _rotor_speed_drag(x, self.k_d, (1.0, 1.0, 0.0))
@@ -160,7 +233,8 @@ class InducedInflow(Effect):
     summary = ("climbing rotors see a higher inflow and lose thrust: "
                "F_z = -k_z (sum omega) v_body,z")
     regime = "grows with climb/descent speed"
-    params = {"k_z": Param(7.55e-7, 0.0, 1e-3, "N/((rad/s)(m/s))", doc="inflow coefficient")}
+    params = {"k_z": Param(7.55e-7, 0.0, 1e-3, "N/((rad/s)(m/s))", doc="inflow coefficient",
+                          plausible=Plausible(0.0, 2.0, "per_rotor_speed", "a deceleration per m/s at hover (1/s)"))}
 
     def force_body(self, x: EffectInputs) -> torch.Tensor:
         return _rotor_speed_drag(x, self.k_z, (0.0, 0.0, 1.0))
@@ -172,7 +246,8 @@ class GroundEffect(Effect):
                "T_IGE/T = 1 / (1 - (R / 4z)^2)")
     regime = "height below a few rotor radii"
     params = {
-        "rotor_radius": Param(0.023, 1e-3, 1.0, "m"),
+        "rotor_radius": Param(0.023, 1e-3, 1.0, "m", plausible=Plausible(0.1, 1.0, "arm_length",
+                                                                            "a fraction of the arm length")),
         "ground_z": Param(0.0, -100.0, 100.0, "m", doc="height of the ground in the world frame"),
     }
 
@@ -192,8 +267,10 @@ class BatterySag(Effect):
         "v_full": Param(4.15, 1.0, 60.0, "V", doc="open-circuit voltage at t = 0"),
         "drain": Param(0.002, 0.0, 1.0, "V/s", doc="voltage lost per second of flight"),
         "load_drop": Param(0.3, 0.0, 10.0, "V", doc="voltage drop at full collective thrust"),
-        "v_nominal": Param(4.0, 1.0, 60.0, "V", doc="voltage at which the thrust map holds"),
-        "exponent": Param(2.0, 0.0, 4.0, "", doc="thrust ~ v^exponent"),
+        "v_nominal": Param(4.0, 1.0, 60.0, "V", doc="voltage at which the thrust map holds",
+                           plausible=Plausible(0.8, 1.2, "battery_nominal", "a fraction of the nominal voltage")),
+        # a DC motor's thrust at a fixed duty cycle grows with about v^1..v^2 (reference/SYSID.md)
+        "exponent": Param(2.0, 0.0, 4.0, "", doc="thrust ~ v^exponent", plausible=Plausible(0.3, 3.0)),
     }
 
     def voltage(self, x: EffectInputs, max_thrust_per_motor: float) -> torch.Tensor:
@@ -213,7 +290,8 @@ class MotorAsymmetry(Effect):
     name = "motor_asymmetry"
     summary = "motors and propellers differ: each motor's thrust is scaled by its own factor"
     regime = "shows as a constant torque, largest at high thrust"
-    params = {"scale": Param((1.0, 1.0, 1.0, 1.0), 0.5, 1.5, "", size=4, doc="per-motor thrust factor")}
+    params = {"scale": Param((1.0, 1.0, 1.0, 1.0), 0.5, 1.5, "", size=4, doc="per-motor thrust factor",
+                             plausible=Plausible(0.8, 1.2))}
 
     def thrust_scale(self, x: EffectInputs) -> torch.Tensor:
         return self.tensor("scale", x.motor_thrust).expand_as(x.motor_thrust)
@@ -223,7 +301,8 @@ class ThrustLinearTerm(Effect):
     name = "thrust_linear_term"
     summary = "the thrust curve is not purely quadratic in rotor speed: f = k_f omega^2 + k_lin omega"
     regime = "most visible at low rotor speeds"
-    params = {"k_lin": Param(0.0, -1e-2, 1e-2, "N/(rad/s)")}
+    params = {"k_lin": Param(0.0, -1e-2, 1e-2, "N/(rad/s)", plausible=Plausible(
+        -0.3, 0.3, "hover_thrust_per_rad_s", "a change of the hover thrust by the fraction"))}
 
     def thrust_add(self, x: EffectInputs) -> torch.Tensor:
         return self.k_lin * x.rotor_speed
@@ -233,7 +312,8 @@ class ComOffset(Effect):
     name = "com_offset"
     summary = "the centre of mass is not at the rotor centre: thrust makes a torque -r_com x F"
     regime = "constant torque that grows with thrust"
-    params = {"offset": Param((0.0, 0.0, 0.0), -0.5, 0.5, "m", size=3, doc="CoM position in FLU")}
+    params = {"offset": Param((0.0, 0.0, 0.0), -0.5, 0.5, "m", size=3, doc="CoM position in FLU",
+                              plausible=Plausible(-0.3, 0.3, "arm_length", "a fraction of the arm length"))}
 
     def torque_body(self, x: EffectInputs) -> torch.Tensor:
         r = self.tensor("offset", x.p).expand_as(x.p)
@@ -246,7 +326,8 @@ class ConstantForce(Effect):
     name = "constant_force"
     summary = "a constant external force (a tether, a draught, a mis-estimated mass)"
     regime = "everywhere, independent of the state"
-    params = {"force": Param((0.0, 0.0, 0.0), -100.0, 100.0, "N", size=3, doc="force in the world frame")}
+    params = {"force": Param((0.0, 0.0, 0.0), -100.0, 100.0, "N", size=3, doc="force in the world frame",
+                             plausible=Plausible(-0.3, 0.3, "weight", "a fraction of the weight"))}
 
     def force_world(self, x: EffectInputs) -> torch.Tensor:
         return self.tensor("force", x.p).expand_as(x.p)
@@ -256,9 +337,12 @@ class LinearDrag(Effect):
     name = "linear_drag"
     summary = "airframe drag proportional to velocity: F = -c v (world frame)"
     regime = "grows with speed"
+    # on a rotorcraft most velocity-proportional force is rotor drag and induced inflow (reference/SYSID.md);
+    # this term lumps them, one coefficient per direction
+    lumped = True
     params = {
-        "c_xy": Param(0.01, 0.0, 100.0, "N/(m/s)"),
-        "c_z": Param(0.0, 0.0, 100.0, "N/(m/s)"),
+        "c_xy": Param(0.01, 0.0, 100.0, "N/(m/s)", plausible=Plausible(0.0, 2.0, "mass", "a deceleration per m/s (1/s)")),
+        "c_z": Param(0.0, 0.0, 100.0, "N/(m/s)", plausible=Plausible(0.0, 2.0, "mass", "a deceleration per m/s (1/s)")),
     }
 
     def force_world(self, x: EffectInputs) -> torch.Tensor:
@@ -302,7 +386,8 @@ class Latency(Effect):
     name = "latency"
     summary = "the command reaches the motors late (radio, firmware queues): a pure delay"
     regime = "shows in fast manoeuvres"
-    params = {"delay": Param(0.01, 0.0, 0.5, "s", doc="rounded to whole control periods")}
+    params = {"delay": Param(0.01, 0.0, 0.5, "s", doc="rounded to whole control periods",
+                             plausible=Plausible(0.0, 0.15))}
 
 
 class StateNoise(Effect):
