@@ -214,8 +214,12 @@ def _error(capsys, argv):
 def test_bad_input_one_line_errors(tmp_path, reference_dir, capsys):
     (tmp_path / "empty.csv").write_text("")
     assert "empty file" in _error(capsys, ["calibrate", "thrust-stand", str(tmp_path / "empty.csv")])
-    (tmp_path / "nothrust.csv").write_text("pwm,vbat[V],rpm1\n30000,3.9,15000\n")
-    assert "missing column" in _error(capsys, ["calibrate", "thrust-stand", str(tmp_path / "nothrust.csv")])
+    (tmp_path / "nothing.csv").write_text("pwm,vbat[V]\n30000,3.9\n")
+    assert "needs a pwm column and a thrust column" in _error(capsys, ["calibrate", "thrust-stand",
+                                                                         str(tmp_path / "nothing.csv")])
+    (tmp_path / "pounds.csv").write_text("pwm,thrust[lb]\n30000,0.1\n")
+    assert "unit 'lb' is not one for thrust" in _error(capsys, ["calibrate", "thrust-stand",
+                                                                  str(tmp_path / "pounds.csv")])
     (tmp_path / "text.csv").write_text("pwm,vbat[V],rpm1,rpm2,rpm3,rpm4, weight\n30000,3.9,15000,15000,15000,15000,abc\n")
     err = _error(capsys, ["calibrate", "thrust-stand", str(tmp_path / "text.csv")])
     assert "line 2" in err and "'abc' is not a number" in err
@@ -239,3 +243,46 @@ def test_explicit_column_mapping(tmp_path, capsys):
     _, v = _json(capsys, ["calibrate", "thrust-stand", str(tmp_path / "odd.csv"), "--columns",
                           "thrust=load_g:g,pwm=cmd,vbat=volts,rpm1=speed,rpm2=speed,rpm3=speed,rpm4=speed"])
     assert v["k_f"]["value"] == pytest.approx(2.0e-8, rel=1e-3)
+
+
+def _stand_rows(k_f: float, unit: str) -> list[tuple]:
+    """(pwm, vbat, rpm, total thrust in ``unit``) of a four-rotor stand with thrust k_f omega^2 per rotor."""
+    rows = []
+    for c, w in zip(np.linspace(20000, 60000, 30), np.linspace(12000, 24000, 30)):
+        thrust = 4 * k_f * (w * 2 * np.pi / 60) ** 2
+        rows.append((c, 3.9 - c / 4e5, w, thrust * 1000 / 9.81 if unit == "g" else thrust))
+    return rows
+
+
+@pytest.mark.parametrize("header, unit", [
+    ("pwm,vbat[V],rpm1,rpm2,rpm3,rpm4,thrust[g]", "g"),  # IMRCLab's newer stand files
+    ("thrust[N],pwm,vbat[V],rpm1,rpm2,rpm3,rpm4", "N"),
+    ("weight[g],pwm,vbat[V],rpm1,rpm2,rpm3,rpm4,v[V],i[A],p[W]", "g"),
+    ("pwm,vbat[V],rpm1,rpm2,rpm3,rpm4,force[N]", "N"),
+    ("PWM, VBat [V], RPM1, RPM2, RPM3, RPM4, Thrust [g]", "g"),
+])
+def test_stand_headers_with_units_read_without_columns(tmp_path, capsys, header, unit):
+    rows = _stand_rows(2.0e-8, unit)
+    names = [h.strip().lower().replace(" ", "") for h in header.split(",")]
+    lines = [header]
+    for c, v, w, t in rows:
+        value = {"pwm": c, "vbat[v]": v, "rpm1": w, "rpm2": w, "rpm3": w, "rpm4": w, "v[v]": v, "i[a]": 1.0, "p[w]": 4.0}
+        lines.append(",".join(f"{value.get(n, t):.8g}" for n in names))
+    (tmp_path / "stand.csv").write_text("\n".join(lines) + "\n")
+    out, v = _json(capsys, ["calibrate", "thrust-stand", str(tmp_path / "stand.csv")])
+    assert v["k_f"]["value"] == pytest.approx(2.0e-8, rel=1e-3)
+    notes = out["reports"][0]["notes"]
+    thrust_col = next(h.strip() for h in header.split(",") if h.strip().lower().startswith(("thrust", "weight", "force")))
+    assert any(n.startswith("columns: ") and f"thrust = {thrust_col} ({unit})" in n and "rpm1..4 = " in n
+               for n in notes), notes
+    if "v[V]" in header:
+        assert any("not used: v[V], i[A], p[W]" in n for n in notes), notes
+
+
+def test_stand_without_thrust_fits_the_rotor_speed_map_and_says_k_f_needs_thrust(tmp_path, capsys):
+    lines = ["pwm,vbat[V],rpm1,rpm2,rpm3,rpm4"] + [f"{c:.0f},{v:.4f},{w:.1f},{w:.1f},{w:.1f},{w:.1f}"
+                                                 for c, v, w, _ in _stand_rows(2.0e-8, "N")]
+    (tmp_path / "speeds.csv").write_text("\n".join(lines) + "\n")
+    out, v = _json(capsys, ["calibrate", "thrust-stand", str(tmp_path / "speeds.csv")])
+    assert "k_f" not in v and "omega map w1" in v
+    assert any("k_f and the thrust map need a thrust column" in n for n in out["reports"][0]["notes"])

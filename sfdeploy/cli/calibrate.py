@@ -146,7 +146,7 @@ def run_thrust_stand(args: argparse.Namespace) -> int:
     from ..sysid.thrust import fit_thrust_stand
 
     path = _input(args.file)
-    rep = fit_thrust_stand(read_thrust_stand(path, columns=args.columns), settle_s=args.settle)
+    rep = fit_thrust_stand(read_thrust_stand(path, columns=args.columns, required=("pwm",)), settle_s=args.settle)
     rep.source = display(path)
     return _finish(args, [rep], [plot_thrust_stand], path.stem)
 

@@ -1,12 +1,16 @@
 """Thrust-stand and motor-test CSV files (reference/SYSID.md), read into SI units.
 
-Layouts recognised by their header (names are stripped of spaces, case-insensitive):
-- Bitcraze system-id deck: ``time[s], thrust[N], pwm, vbat[V], rpm1..rpm4, v[V], i[A], p[W],
-  thrust_cmd[PWM], torque_x, torque_y, torque_z`` (torque optional, N m);
-- older IMRCLab/Bitcraze: ``weight[g],pwm,vbat[V],rpm1,...,rpm4,v[V],i[A],p[W]`` and
-  ``pwm,vbat[V],rpm1,...,rpm4, weight`` (weight = total thrust in grams);
-- anything else through an explicit mapping ``thrust=weight[g]:g,pwm=pwm,vbat=vbat[V],rpm1=rpm1``
-  (``target=column[:unit]``; targets and units in :data:`TARGET_UNITS`).
+Columns are recognised by their header, any order, as ``name[unit]`` or a bare ``name``
+(case-insensitive, spaces ignored; :func:`header_mapping`): the quantity names of
+:data:`QUANTITIES` (``thrust``, ``force`` and ``weight`` are the total thrust; ``pwm``,
+``thrust_cmd``, ``vbat``, ``time``, ``rpm1..rpm4``, ``torque_x..z``) with a unit the quantity
+accepts (:data:`TARGET_UNITS`; a bare name takes the quantity's usual unit: thrust and force N,
+weight g). So the Bitcraze system-id deck (``time[s], thrust[N], pwm, vbat[V], rpm1..rpm4, v[V],
+i[A], p[W], thrust_cmd[PWM], torque_x..z``), IMRCLab's stands (``weight[g],pwm,vbat[V],rpm1..rpm4,...``,
+``pwm,vbat[V],rpm1..rpm4, weight`` and the newer ``pwm,vbat[V],rpm1,rpm2,rpm3,rpm4,thrust[g]``)
+and others read without options; :meth:`ThrustStandData.describe_columns` says which column was
+taken for what. Anything else through an explicit mapping
+``thrust=weight[g]:g,pwm=pwm,vbat=vbat[V],rpm1=rpm1`` (``target=column[:unit]``).
 
 ``pwm``/``thrust_cmd`` become the motor command fraction c = pwm / 65536, rotor speeds rad/s,
 thrust N (total of all motors on the stand), torque N m.
@@ -14,6 +18,7 @@ thrust N (total of all motors on the stand), torque N m.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,16 +44,44 @@ TARGET_LIMITS = {"time": 1e7, "thrust": 1e4, "pwm": 10.0, "thrust_cmd": 10.0, "v
 """Largest plausible |value| of each target in SI units (s, N, command fraction, V, rad/s, N m): beyond it a cell
 is corrupt, and a fit on it would overflow."""
 
-# auto-detected header names (lower case, no spaces) -> (target, unit)
-_KNOWN_HEADERS = {
-    "time[s]": ("time", "s"), "time": ("time", "s"),
-    "thrust[n]": ("thrust", "N"), "thrust": ("thrust", "N"), "weight[g]": ("thrust", "g"), "weight": ("thrust", "g"),
-    "pwm": ("pwm", "counts"), "thrust_cmd[pwm]": ("thrust_cmd", "counts"), "thrust_cmd": ("thrust_cmd", "counts"),
-    "vbat[v]": ("vbat", "V"), "vbat": ("vbat", "V"),
+QUANTITIES: dict[str, tuple[str, str]] = {
+    "time": ("time", "s"),
+    "thrust": ("thrust", "N"), "force": ("thrust", "N"), "weight": ("thrust", "g"),
+    "pwm": ("pwm", "counts"), "thrust_cmd": ("thrust_cmd", "counts"),
+    "vbat": ("vbat", "V"),
     **{f"rpm{i}": (f"rpm{i}", "rpm") for i in range(1, 5)},
     **{f"torque_{a}": (f"torque_{a}", "Nm") for a in "xyz"},
-    **{f"torque_{a}[nm]": (f"torque_{a}", "Nm") for a in "xyz"},
 }
+"""Header quantity names (lower case, no spaces) -> (target, unit of a bare name)."""
+_UNIT_SPELLINGS = {"n": "N", "g": "g", "s": "s", "ms": "ms", "v": "V", "mv": "mV", "rpm": "rpm", "rad/s": "rad/s",
+                   "nm": "Nm", "n*m": "Nm", "n.m": "Nm", "pwm": "counts", "counts": "counts", "fraction": "fraction"}
+"""Unit spellings in a header's brackets (lower case, no spaces) -> the unit of :data:`TARGET_UNITS`."""
+_HEADER = re.compile(r"(?P<name>[^\[\]]+?)(?:\[(?P<unit>[^\[\]]*)\])?")
+
+
+def header_mapping(header: list[str], where: str) -> tuple[dict[str, tuple[str, str]], list[str]]:
+    """``({target: (column, unit)}, columns not used)`` of a stand file's header.
+
+    The first column of a quantity is taken (a second one, e.g. ``weight[g]`` beside ``thrust[N]``, is
+    listed as not used); a known quantity with a unit it does not accept is an error naming both.
+    """
+    mapping: dict[str, tuple[str, str]] = {}
+    unused = []
+    for h in header:
+        m = _HEADER.fullmatch(h.replace(" ", ""))
+        known = QUANTITIES.get(m["name"].lower()) if m else None
+        if known is None or known[0] in mapping:
+            unused.append(h)
+            continue
+        target, unit = known
+        if m["unit"] is not None:
+            spelled = m["unit"].lower()
+            unit = _UNIT_SPELLINGS.get(spelled, m["unit"])
+            if unit not in TARGET_UNITS[target]:
+                raise InputError(f"{where}: column {h!r}: unit {m['unit']!r} is not one for {target} "
+                                 f"(known: {', '.join(TARGET_UNITS[target])}; or map it with --columns)")
+        mapping[target] = (h, unit)
+    return mapping, unused
 
 
 @dataclass
@@ -62,7 +95,7 @@ class ThrustStandData:
 
     path: Path
     layout: str
-    columns_used: dict[str, str]
+    columns_used: dict[str, tuple[str, str]]  # target -> (column, unit)
     thrust: np.ndarray | None = None
     command: np.ndarray | None = None
     thrust_cmd: np.ndarray | None = None
@@ -72,6 +105,18 @@ class ThrustStandData:
     time: np.ndarray | None = None
     torque: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+    unused: tuple[str, ...] = ()  # header columns not read
+
+    def describe_columns(self) -> str:
+        """Which column was taken for what: ``columns: thrust = thrust[g] (g), pwm = pwm (counts), ...``."""
+        items = [(t, c.strip(), u) for t, (c, u) in self.columns_used.items()]
+        rpm = [x for x in items if x[0].startswith("rpm")]
+        if len(rpm) > 1 and len({u for _, _, u in rpm}) == 1:  # one item for rpm1..rpm4
+            at = items.index(rpm[0])
+            items = [x for x in items if x not in rpm]
+            items.insert(at, (f"{rpm[0][0]}..{rpm[-1][0][3:]}", f"{rpm[0][1]}..{rpm[-1][1]}", rpm[0][2]))
+        text = "columns: " + ", ".join(f"{t} = {c} ({u})" for t, c, u in items)
+        return text + (f"; not used: {', '.join(c.strip() for c in self.unused)}" if self.unused else "")
 
     def __len__(self) -> int:
         for x in (self.thrust, self.command, self.time):
@@ -86,7 +131,7 @@ class ThrustStandData:
 
         return ThrustStandData(self.path, self.layout, self.columns_used, take(self.thrust), take(self.command),
                                take(self.thrust_cmd), take(self.vbat), take(self.rotor_speed), self.rotors,
-                               take(self.time), take(self.torque), dict(self.meta))
+                               take(self.time), take(self.torque), dict(self.meta), self.unused)
 
 
 def parse_column_mapping(spec: str) -> dict[str, tuple[str, str]]:
@@ -111,14 +156,8 @@ def parse_column_mapping(spec: str) -> dict[str, tuple[str, str]]:
     return out
 
 
-def _layout_name(targets: set[str], first: str) -> str:
-    if {"time", "thrust_cmd"} <= targets:
-        return "bitcraze system-id deck"
-    if first == "weight[g]":
-        return "weight[g],pwm,vbat[V],rpm1..4,..."
-    if first == "pwm":
-        return "pwm,vbat[V],rpm1..4, weight"
-    return "recognised columns"
+def _layout_name(targets: set[str]) -> str:
+    return "bitcraze system-id deck" if {"time", "thrust_cmd"} <= targets else "columns from the header"
 
 
 def read_thrust_stand(path: str | Path, columns: str | dict | None = None,
@@ -137,19 +176,16 @@ def read_thrust_stand(path: str | Path, columns: str | dict | None = None,
             if col not in index:
                 raise InputError(f"{where}: missing column {col!r} (mapped to {target}; header: {', '.join(header)})")
         layout = "explicit --columns mapping"
+        unused = [h for h in header if h not in {col for col, _ in mapping.values()}]
     else:
-        mapping = {}
-        for h in header:
-            known = _KNOWN_HEADERS.get(h.lower().replace(" ", ""))
-            if known and known[0] not in mapping:
-                mapping[known[0]] = (h, known[1])
-        layout = _layout_name(set(mapping), header[0].lower() if header else "")
+        mapping, unused = header_mapping(header, where)
+        layout = _layout_name(set(mapping))
     for target in required:
         if target == "rpm":
             if not any(f"rpm{i}" in mapping for i in range(1, 5)):
                 raise InputError(f"{where}: missing column 'rpm1' (rotor speed; header: {', '.join(header)})")
         elif target not in mapping:
-            hint = {"thrust": "'thrust[N]' or 'weight[g]'", "pwm": "'pwm'", "time": "'time[s]'",
+            hint = {"thrust": "'thrust[g]', 'thrust[N]', 'weight[g]' or 'force[N]'", "pwm": "'pwm'", "time": "'time[s]'",
                     "vbat": "'vbat[V]'"}.get(target, repr(target))
             raise InputError(f"{where}: missing column {hint} for {target} (header: {', '.join(header)}; "
                              f"map other names with --columns {target}=NAME[:unit])")
@@ -182,7 +218,7 @@ def read_thrust_stand(path: str | Path, columns: str | dict | None = None,
     torque = np.stack([values[f"torque_{a}"] for a in "xyz"], axis=-1) if all(
         f"torque_{a}" in values for a in "xyz") else None
     return ThrustStandData(
-        path=p, layout=layout, columns_used={t: f"{c} [{u}]" for t, (c, u) in mapping.items()},
+        path=p, layout=layout, columns_used=dict(mapping), unused=tuple(unused),
         thrust=values.get("thrust"), command=values.get("pwm"), thrust_cmd=values.get("thrust_cmd"),
         vbat=values.get("vbat"), rotor_speed=np.stack([values[f"rpm{i}"] for i in rotors], axis=-1) if rotors else None,
         rotors=rotors, time=values.get("time"), torque=torque,

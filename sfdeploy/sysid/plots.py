@@ -24,6 +24,14 @@ def plot_thrust_stand(rep: FitReport, out: Path) -> Path:
     """Thrust against rotor speed^2 (k_f) and against command (both thrust maps)."""
     plt = _pyplot()
     d = rep.data
+    if d.get("thrust") is None:  # a stand without a thrust column: the rotor speed against the command
+        fig, ax = plt.subplots(figsize=(6, 4.4))
+        ax.plot(d["command"], d["rotor_speed"].mean(axis=1), "o", ms=3, label="measured (mean of the rotors)")
+        ax.set_xlabel("command c = pwm / 65536")
+        ax.set_ylabel("rotor speed [rad/s]")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        return _save(fig, out)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
     ax = axes[0]
     if d.get("rotor_speed") is not None:

@@ -74,10 +74,15 @@ def fit_thrust_stand(data: ThrustStandData, settle_s: float = 0.25,
                      rotor_directions: tuple[int, ...] = CRAZYFLIE_MOTOR_DIRECTIONS) -> FitReport:
     """All thrust-stand fits of ``data`` (see the module docstring). ``rotor_directions`` are the spin
     directions of the rpm1..rpm4 rotors (default: the Crazyflie's M1..M4), used for k_m only."""
-    if data.thrust is None or data.command is None:
-        raise InputError(f"thrust-stand file {data.path}: needs thrust and pwm columns")
+    if data.command is None or (data.thrust is None and data.rotor_speed is None):
+        raise InputError(f"thrust-stand file {data.path}: needs a pwm column and a thrust column "
+                         "(thrust[g], thrust[N], weight[g] or force[N]) or rpm columns")
     rep = FitReport(title=f"calibrate thrust-stand — {data.path.name} ({data.layout})", source=str(data.path),
                     method="thrust stand")
+    rep.notes.append(data.describe_columns())
+    if data.thrust is None:
+        rep.notes.append("no thrust column: only the PWM -> rotor-speed map is fitted; k_f and the thrust map "
+                         "need a thrust column (thrust[g], thrust[N], weight[g] or force[N])")
     n_total = len(data)
     keep = np.ones(n_total, dtype=bool)
     if data.time is not None:
@@ -87,6 +92,11 @@ def fit_thrust_stand(data: ThrustStandData, settle_s: float = 0.25,
     d = data.subset(keep)
     if len(d) < 8:
         raise InputError(f"thrust-stand file {data.path}: only {len(d)} steady samples (need at least 8)")
+    if d.thrust is None:
+        rep.counts["used"] = len(d)
+        rep.data.update(command=d.command, vbat=d.vbat, rotor_speed=d.rotor_speed)
+        _omega_map_fit(rep, d)
+        return rep
 
     # outliers: against T = k_f sum omega^2 where rotor speeds exist, else the voltage-aware map
     if d.rotor_speed is not None:
@@ -123,7 +133,22 @@ def _rotor_fits(rep: FitReport, d: ThrustStandData, kf_fit: Fit, dirs: tuple[int
             note = "" if ok or i else "one load cell: rotor speeds too collinear to split the thrust"
             rep.add(FitValue(f"k_f motor {r}", float(per.params[i]), float(per.std[i]), "N/(rad/s)^2", per.rms, "N",
                              method="thrust stand: T = sum k_f,i omega_i^2", note=note, excited=ok))
-    # PWM -> rotor speed (mean over the rotors)
+    _omega_map_fit(rep, d)
+    if d.torque is not None and w2.shape[1] == N_MOTORS:
+        s = -np.asarray(dirs, dtype=np.float64)
+        km = linear_fit((w2 @ s)[:, None], d.torque[:, 2], what="k_m")
+        k_m, k_m_std = abs(float(km.params[0])), float(km.std[0])
+        ok = bool(k_m_std / max(k_m, 1e-30) < PER_MOTOR_MAX_REL_STD)
+        note = "" if km.params[0] > 0 else "torque_z sign flipped (stand mounted upside down)"
+        rep.add(FitValue("k_m", k_m, k_m_std, "N m/(rad/s)^2", km.rms, "N m", method="thrust stand: yaw torque",
+                         note=note or ("" if ok else "motors ran together: yaw torque barely varies"), excited=ok,
+                         field="k_m"))
+        rep.add(FitValue("k_m/k_f", k_m / k_f, k_m / k_f * np.hypot(k_m_std / k_m, k_f_std / k_f), "m",
+                         method="ratio", excited=ok))
+
+
+def _omega_map_fit(rep: FitReport, d: ThrustStandData) -> None:
+    """PWM -> rotor speed (mean over the rotors): omega = w0 + w1 x + w2 x^2."""
     omega = d.rotor_speed.mean(axis=1)
     x = d.command * d.vbat if d.vbat is not None else d.command
     xname, xunit = ("v = vbat c", "V") if d.vbat is not None else ("c", "")
@@ -138,17 +163,6 @@ def _rotor_fits(rep: FitReport, d: ThrustStandData, kf_fit: Fit, dirs: tuple[int
     rep.add(FitValue("omega at full command", w_full, None, "rad/s", method="omega map at c = 1",
                      note=f"{rad_s_to_rpm(w_full):.0f} rpm" + (f" at {x_full:.2f} V" if d.vbat is not None else "")))
     rep.data["omega_map"] = (wf.params, d.vbat is not None)
-    if d.torque is not None and w2.shape[1] == N_MOTORS:
-        s = -np.asarray(dirs, dtype=np.float64)
-        km = linear_fit((w2 @ s)[:, None], d.torque[:, 2], what="k_m")
-        k_m, k_m_std = abs(float(km.params[0])), float(km.std[0])
-        ok = bool(k_m_std / max(k_m, 1e-30) < PER_MOTOR_MAX_REL_STD)
-        note = "" if km.params[0] > 0 else "torque_z sign flipped (stand mounted upside down)"
-        rep.add(FitValue("k_m", k_m, k_m_std, "N m/(rad/s)^2", km.rms, "N m", method="thrust stand: yaw torque",
-                         note=note or ("" if ok else "motors ran together: yaw torque barely varies"), excited=ok,
-                         field="k_m"))
-        rep.add(FitValue("k_m/k_f", k_m / k_f, k_m / k_f * np.hypot(k_m_std / k_m, k_f_std / k_f), "m",
-                         method="ratio", excited=ok))
 
 
 def _thrust_map_fits(rep: FitReport, d: ThrustStandData) -> None:
