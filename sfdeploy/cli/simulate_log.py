@@ -28,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise-scale", type=float, default=1.0,
                    help="multiply every sensor noise level (default 1: a Crazyflie with mocap; 0: noiseless)")
     p.add_argument("--seed", type=int, default=0, help="seed of the trajectory and the noise")
+    p.add_argument("--k-f-scale", type=float, default=1.0, metavar="X",
+                   help="the simulated vehicle's k_f and thrust map are X times the file's: a thrust-coefficient "
+                        "error for the model check to find (default 1)")
     add_controller_args(p)
     p.set_defaults(controller="baseline")
     p.add_argument("-o", "--out", required=True, help="the log CSV to write (a YAML sidecar goes beside it)")
@@ -40,7 +43,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.noise_scale < 0:
         raise InputError(f"--noise-scale {args.noise_scale}: expected 0 or more")
+    if not 0.5 <= args.k_f_scale <= 2.0:
+        raise InputError(f"--k-f-scale {args.k_f_scale}: expected 0.5..2")
     vehicle = vehicle_from_args(args.vehicle)
+    if args.k_f_scale != 1.0:
+        vehicle = vehicle.with_changes(k_f=vehicle.k_f * args.k_f_scale,
+                                       thrust_map=vehicle.thrust_map.scaled(args.k_f_scale))
     effects = effects_from_args(args.effects, vehicle)
     traj = make_synth_trajectory(args.traj, args.seconds, seed=args.seed)
     controller, _ = controller_from_args(args, vehicle)
@@ -52,11 +60,12 @@ def run(args: argparse.Namespace) -> int:
         task = bar.add_task("sim", total=1)
         log = simulate_logs(vehicle, effects, traj, args.seconds, controller=controller, rate_hz=args.rate,
                             noise=SensorNoise().scaled(args.noise_scale), seed=args.seed,
-                            meta={"vehicle_file": str(resolve(args.vehicle))},
+                            meta={"vehicle_file": str(resolve(args.vehicle)), "k_f_scale": args.k_f_scale},
                             progress=lambda done, total: bar.update(task, completed=done, total=total))[0]
     write_log(log, out)
     result = {"log": str(out), "rows": len(log), "rate_hz": log.meta["rate_hz"], "seconds": args.seconds,
               "trajectory": args.traj, "controller": controller.name, "hidden_effects": effects,
+              "k_f_scale": args.k_f_scale,
               "sensor_noise": log.meta["sensor_noise"]}
     if args.json:
         print_json(result)
@@ -65,5 +74,6 @@ def run(args: argparse.Namespace) -> int:
                        for n, p in effects.items()) or "none"
     console.print(f"wrote {out} ({len(log)} rows at {log.meta['rate_hz']:.0f} Hz, {args.seconds:g} s of {args.traj}, "
                   f"{controller.name})")
-    console.print(f"hidden effects: {hidden}")
+    console.print(f"hidden effects: {hidden}" + (f"; true k_f {args.k_f_scale:g} x the file's"
+                                                   if args.k_f_scale != 1.0 else ""))
     return 0

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..sim.effects import EFFECTS, validate_effects
-from ..vehicle import ThrustMap, VehicleModel
+from ..vehicle import VehicleModel
 from .candidates import CANDIDATES, K_F, FitResult, Term, fit_spec, fit_terms, group_rms, k_f_term, start_values
 from .check import Context, Options, model_check, prepare, single_thread
 from .replay import GROUPS, OpenLoop, open_loop
@@ -215,15 +215,7 @@ def _new_vehicle(vehicle: VehicleModel, added: tuple[str, ...], effects: dict, s
             provenance[f"effects.{name}"] = {"source": source, "date": today, "method": f"refitted jointly: {method}"}
     if K_F in fit.params:
         changes["k_f"] = vehicle.k_f * scale
-        changes["thrust_map"] = _scaled_map(vehicle.thrust_map, scale)
+        changes["thrust_map"] = vehicle.thrust_map.scaled(scale)
         provenance["k_f"] = {"source": source, "date": today,
                              "method": f"refitted jointly (x{scale:.4f}, thrust map scaled alike): {method}"}
     return vehicle.with_changes(**changes)
-
-
-def _scaled_map(tm: ThrustMap, scale: float) -> ThrustMap:
-    """The thrust map with every thrust multiplied by ``scale`` (a simpleflight map follows k_f itself)."""
-    if tm.kind == "simpleflight":
-        return tm
-    return ThrustMap(tm.kind, tuple(c * scale for c in tm.coeffs))
-

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sim.effects import EFFECTS
-from .candidates import ALPHA, K_F, FitResult, FitSpec, Problem, Term, group_gain, fit_spec, fit_terms, group_rms, k_f_term, \
+from .candidates import ALPHA, K_F, FitResult, FitSpec, Problem, Term, fit_terms, group_gain, group_rms, k_f_term, \
     price, start_values
 from .replay import GROUPS
 
@@ -66,14 +66,14 @@ class SetFit:
 
 @dataclass
 class MemberShare:
-    """What one member of the chosen set explains: the held-out RMS of a residual group with the
-    member switched off in the joint fit and with it on (N or N m)."""
+    """What one member of the chosen set explains: the held-out RMS of a residual group without the
+    member (the others refitted) and with it (N or N m)."""
 
     effect: str
     group: str
     without: float
     with_it: float
-    contribution: np.ndarray  # (n_blocks, 6) the member's part of the joint fit's wrench
+    contribution: np.ndarray  # (n_blocks, 6) the joint fit's wrench less the one without the member
 
     @property
     def reduction(self) -> float:
@@ -230,7 +230,8 @@ def best_set(problem: Problem, reference: FitResult, singles: list[FitResult], s
         anything = search(set(specs))
         if anything.score - current.score > score_noise(current.fit.heldout_sq, anything.fit.heldout_sq):
             current = anything
-    shares = member_shares(problem, current)
+    shares = member_shares(problem, current,
+                           lambda out: evaluate(tuple(m for m in current.members if m != out), current).fit)
     va = problem.split.val
     base = problem.predict([])
     return Selection(current, list(tried.values()), reference, shares,
@@ -238,18 +239,16 @@ def best_set(problem: Problem, reference: FitResult, singles: list[FitResult], s
                      group_rms((problem.measured - current.fit.prediction)[va]))
 
 
-def member_shares(problem: Problem, chosen: SetFit) -> list[MemberShare]:
-    """For each member of ``chosen``: the residual group its contribution to the joint fit lowers most,
-    with the held-out RMS of that group with the member switched off and on."""
+def member_shares(problem: Problem, chosen: SetFit, without: Callable[[str], FitResult]) -> list[MemberShare]:
+    """For each member of ``chosen``: the residual group it explains most, with the held-out RMS of that
+    group when the member is dropped and the others refitted (``without(member)``) and in the joint fit."""
     va = problem.split.val
     fit = chosen.fit
     out = []
     for name in chosen.members:
-        others = [Term(fit_spec(n, problem.replay.vehicle), dict(v)) for n, v in fit.params.items() if n != name]
-        without = problem.predict(others)
-        r_without = group_rms((problem.measured - without)[va])
-        r_with = fit.group_rms_after
-        gain = group_gain((problem.measured - without)[va], (problem.measured - fit.prediction)[va], problem.sigma)
+        other = without(name).prediction
+        r_without = group_rms((problem.measured - other)[va])
+        gain = group_gain((problem.measured - other)[va], (problem.measured - fit.prediction)[va], problem.sigma)
         group = max(GROUPS, key=gain.get)  # in weighted units: forces and torques compare
-        out.append(MemberShare(name, group, r_without[group], r_with[group], fit.prediction - without))
+        out.append(MemberShare(name, group, r_without[group], fit.group_rms_after[group], fit.prediction - other))
     return out

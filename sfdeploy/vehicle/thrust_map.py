@@ -53,6 +53,12 @@ class ThrustMap:
         """True if the thrust at a fixed command changes with the battery voltage."""
         return self.kind == "cubic_vmotor" or (self.kind == "px4_curve" and self.coeffs[1] != 0.0)
 
+    def scaled(self, factor: float) -> "ThrustMap":
+        """The map with every thrust multiplied by ``factor`` (a refitted k_f at the same rotor speeds)."""
+        if self.kind == "px4_curve":  # (k, voltage exponent, curve factor): only k is a thrust
+            return ThrustMap(self.kind, (self.coeffs[0] * factor, *self.coeffs[1:]))
+        return ThrustMap(self.kind, tuple(c * factor for c in self.coeffs))
+
     def thrust(self, command: torch.Tensor, vbat: torch.Tensor | float) -> torch.Tensor:
         """Steady-state thrust of one motor in N for command fraction(s) in [0, 1] and battery volts."""
         c = torch.as_tensor(command).clamp(0.0, 1.0)
