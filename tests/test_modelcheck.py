@@ -14,7 +14,7 @@ import pytest
 from sfdeploy.cli.main import main
 from sfdeploy.modelcheck import CANDIDATES
 from sfdeploy.modelcheck.candidates import fit_spec, recovery_error
-from sfdeploy.modelcheck.check import Options, model_check, prepare
+from sfdeploy.modelcheck.check import Options, model_check
 from sfdeploy.modelcheck.refit import add_effects
 from sfdeploy.modelcheck.synth import HIDDEN_EFFECT_EXAMPLES, make_synth_trajectory, simulate_logs, write_log
 from sfdeploy.sim.effects import make_effect
@@ -141,7 +141,7 @@ def test_cli_simulate_check_add_check(vehicle, tmp_path, capsys):
     # the table form names the top candidate and the next command
     assert main(["model", "check", str(log)]) == 0
     text = capsys.readouterr().out
-    assert "Best set of effects: rotor_drag " in text and "next: sfdeploy model add rotor_drag --log" in text
+    assert "best set of effects: rotor_drag " in text and "next: sfdeploy model add rotor_drag --log" in text
 
 
 @pytest.mark.parametrize("args, text", [

@@ -124,5 +124,5 @@ def test_an_unidentifiable_candidate_is_never_significant_and_says_why(vehicle):
         assert not results[name].identifiable and not results[name].significant
         assert results[name].unidentified[name]
     assert report.ranking.top.name == "rotor_drag"
-    assert "near-singular" in results["battery_sag"].unidentified["battery_sag"] or \
-        "outside the plausible" in results["battery_sag"].unidentified["battery_sag"]
+    why = results["battery_sag"].unidentified["battery_sag"]
+    assert "near-singular" in why or "exponent = " in why, why

@@ -9,9 +9,6 @@ from pathlib import Path
 from rich.table import Table
 
 from ..errors import InputError
-from ..modelcheck.candidates import K_F_LABEL
-from ..modelcheck.replay import GROUPS as GROUPS_ORDER
-from ..sim.effects import EFFECTS
 from ..paths import DEFAULT_VEHICLE, resolve
 from ..vehicle import save_vehicle
 from rich.console import Console
@@ -176,7 +173,7 @@ def _print_check(rep, args, vehicle) -> None:
                   _num(w.rms, unit) if w else "-", f"{w.ratio:.2f}" if w else "-")
     console.print(t)
     _print_k_f(rep, vehicle)
-    _print_set(rep, tf)
+    _print_set(rep, tf, finding=2 if rep.k_f_mismatch else 1)
     _print_candidates(rep, tf)
     _print_next(rep, args)
 
@@ -186,6 +183,8 @@ def _group_unit(group: str) -> str:
 
 
 def _print_k_f(rep, vehicle) -> None:
+    from ..modelcheck.candidates import K_F_LABEL
+
     kf = rep.k_f.values[K_F_LABEL]
     if rep.k_f_mismatch:
         console.print(f"[bold]Finding 1 — thrust coefficient: k_f is {100 * (kf[0] - 1):+.1f}% off[/]: this log says "
@@ -198,14 +197,19 @@ def _print_k_f(rep, vehicle) -> None:
                       f"N/(rad/s)^2 (file {vehicle.k_f:.4g}, {100 * (kf[0] - 1):+.1f}%): consistent")
 
 
-def _print_set(rep, tf: float) -> None:
+def _print_set(rep, tf: float, finding: int) -> None:
+    from ..modelcheck.candidates import K_F_LABEL
+    from ..modelcheck.replay import GROUPS
+    from ..sim.effects import EFFECTS
+
     sel = rep.selection
     chosen = sel.chosen
     if not chosen.members:
         console.print("[bold]Best set of effects: none[/] — no effect explains the held-out part beyond "
                       + ("the refitted k_f" if rep.k_f_mismatch else "the model") + " by more than its price.")
         return
-    console.print(f"[bold]Best set of effects: {' + '.join(chosen.members)}[/] (fitted together with k_f on the "
+    console.print(f"[bold]Finding {finding} — best set of effects: {' + '.join(chosen.members)}[/] (fitted together "
+                  f"with k_f on the "
                   f"first {100 * tf:.0f}%, forward selection with backward elimination, scored on the last "
                   f"{100 * (1 - tf):.0f}% with a price of ln(n) per parameter; score {chosen.score:.0f})")
     values = chosen.fit.values
@@ -220,7 +224,7 @@ def _print_set(rep, tf: float) -> None:
                       f"{_num(share.without, unit)} → {_num(share.with_it, unit)} {_unit(unit)} "
                       f"({-100 * share.reduction:+.0f}%) — {summary}{where}")
     parts = []
-    for g in GROUPS_ORDER:
+    for g in GROUPS:
         unit = _group_unit(g)
         parts.append(f"{SHORT[g]} {_num(sel.heldout_base[g], unit)} → {_num(sel.heldout_chosen[g], unit)}")
     console.print("  held-out error, base model → with the set (and k_f refitted): " + "; ".join(parts)
@@ -251,13 +255,18 @@ def _print_candidates(rep, tf: float) -> None:
                   f"{_num(r.group_rms_before[g], unit)} → {_num(r.group_rms_after[g], unit)} {_unit(unit)}",
                   f"{100 * r.reduction():.0f}%", f"{r.d_bic:.0f}", f"{r.p_value:.1e}", sig)
     console.print(t)
+    from ..modelcheck.candidates import price
+
+    def worth(r) -> bool:  # it would have removed more held-out error than its price
+        return r.val_reduction > r.n_params * price(r.n_val)
+
     for r in rep.ranking.results:
-        if not r.identifiable and r.val_reduction > 0:
+        if not r.identifiable and worth(r):
             console.print(f"[yellow]not identifiable from this log:[/] {r.name}: {r.unidentified[r.name]}")
-    quiet = [r.name for r in rep.ranking.results if not r.identifiable and r.val_reduction <= 0]
+    quiet = [r.name for r in rep.ranking.results if not r.identifiable and not worth(r)]
     if quiet:
-        console.print(f"[dim]n.i. = not identifiable from this log (and no held-out gain): {', '.join(quiet)} "
-                      "(--json gives the reasons)[/]")
+        console.print(f"[dim]n.i. = not identifiable from this log (and no held-out gain worth its parameters): "
+                      f"{', '.join(quiet)} (--json gives the reasons)[/]")
     for name, why in rep.ranking.skipped.items():
         console.print(f"[dim]not tried: {name} ({why})[/]")
     best = []
@@ -294,7 +303,8 @@ def _print_next(rep, args) -> None:
 
 def run_add(args: argparse.Namespace) -> int:
     from ..modelcheck.plots import plot_residual_time
-    from ..modelcheck.refit import add_effects, best_effects, parse_effect_list
+    from ..modelcheck.check import model_check
+    from ..modelcheck.refit import add_effects, parse_effect_list
 
     if args.best == (args.effect is not None):
         raise InputError("model add: name the effects (EFFECT[,EFFECT...]) or give --best, not both")
@@ -307,7 +317,11 @@ def run_add(args: argparse.Namespace) -> int:
     options = _options(args)
     if args.best:
         with err_console.status("searching the best set of effects", spinner="dots"):
-            effects = best_effects(path, vehicle, options)
+            found = model_check(path, vehicle, options)
+        effects = found.selection.chosen.members
+        if not effects and not found.k_f_mismatch:
+            raise InputError(f"model add --best: nothing to add to {vehicle.name} from {path.name} "
+                             "(no effect is significant and k_f is consistent)")
     with err_console.status(f"fitting {' + '.join(effects) or 'k_f'}", spinner="dots"):
         res = add_effects(path, vehicle, effects, options, joint=args.joint, source=str(args.log))
     new = res.vehicle.with_changes(name=out.stem)

@@ -20,7 +20,7 @@ import torch
 from ..logs import FlightLog, read_any_log
 from ..sim.effects import validate_effects
 from ..vehicle import VehicleModel
-from .candidates import CANDIDATES, K_F, K_F_LABEL, FitResult, Problem, Ranking, Split, channel_scales, eligible, \
+from .candidates import CANDIDATES, K_F_LABEL, FitResult, Problem, Ranking, Split, channel_scales, eligible, \
     fit_k_f, group_rms, rank_candidates
 from .regimes import RegimeBin, breakdown, regime_variables, where_it_shows, worst
 from .replay import CHANNEL_UNITS, CHANNELS, Measured, OpenLoop, Replay, measured_from_log, open_loop

@@ -11,8 +11,8 @@ data and mean what the effect says. A term of a fit is *not identifiable* when
   and also large against the parameter's plausible range (above :data:`RANGE_FRACTION` of it), so
   a parameter measured to be about zero (a c_z of linear drag in a level flight) still counts as
   determined;
-- a parameter lies outside the physically plausible range its effect documents
-  (:class:`sfdeploy.sim.effects.Plausible`).
+- a parameter (not at its neutral value) lies outside the physically plausible range its effect
+  documents (:class:`sfdeploy.sim.effects.Plausible`).
 
 Such a candidate is never significant and never the top; the page prints the reason.
 """
@@ -100,7 +100,10 @@ def identifiability(free: list[Term], fitted: list[Term], values: dict, J: np.nd
                 unit = f" {values[lbs[0]][2]}" if values[lbs[0]][2] else ""
                 shown = "/".join(f"{v:.3g}" for v in x)
                 reasons.append(f"{key} = {shown} ± {smax:.2g}{unit}")
-        fitted_keys = {key: f.values[key] for key in groups}
+        # a parameter at its neutral value is a part of the term measured absent, not an implausible one
+        off = dict(zip(t.spec.labels, t.spec.report(t.spec.neutral)))
+        fitted_keys = {key: f.values[key] for key, lbs in groups.items()
+                       if not all(np.isclose(values[lb][0], off.get(lb.rsplit(".", 1)[-1], np.nan)) for lb in lbs)}
         reasons += EFFECTS[name].implausible(fitted_keys, scale)
         if reasons:
             out[name] = "; ".join(reasons)

@@ -21,7 +21,7 @@ from ..errors import InputError
 from ..sim.effects import EFFECTS, validate_effects
 from ..vehicle import VehicleModel
 from .candidates import CANDIDATES, K_F, FitResult, Term, fit_spec, fit_terms, group_rms, k_f_term, start_values
-from .check import Context, Options, model_check, prepare, single_thread
+from .check import Context, Options, prepare, single_thread
 from .replay import GROUPS, OpenLoop, open_loop
 
 PARSIMONY = 0.01
@@ -94,11 +94,6 @@ def parse_effect_list(text: str) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         raise InputError(f"model add {text}: an effect named twice")
     return names
-
-
-def best_effects(log, vehicle: VehicleModel, options: Options = Options()) -> tuple[str, ...]:
-    """The best set of effects ``model check`` finds in ``log`` for ``vehicle`` (maybe empty)."""
-    return model_check(log, vehicle, options).selection.chosen.members
 
 
 def add_effects(log, vehicle: VehicleModel, effects: tuple[str, ...] | list[str], options: Options = Options(),
