@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..validation import short
 from .csv_text import open_csv
 from ..units import grams_to_newtons, milliseconds_to_seconds, millivolts_to_volts, pwm_to_fraction, rpm_to_rad_s
 
@@ -78,7 +79,7 @@ def header_mapping(header: list[str], where: str) -> tuple[dict[str, tuple[str, 
             spelled = m["unit"].lower()
             unit = _UNIT_SPELLINGS.get(spelled, m["unit"])
             if unit not in TARGET_UNITS[target]:
-                raise InputError(f"{where}: column {h!r}: unit {m['unit']!r} is not one for {target} "
+                raise InputError(f"{where}: column {short(h)}: unit {short(m['unit'])} is not one for {target} "
                                  f"(known: {', '.join(TARGET_UNITS[target])}; or map it with --columns)")
         mapping[target] = (h, unit)
     return mapping, unused
