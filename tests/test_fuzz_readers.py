@@ -76,7 +76,7 @@ def bounded_memory():
 
 # -- flight logs (CSV + YAML sidecar) ---------------------------------------------------------------------------
 
-def _log_lines(rows: int = 80) -> list[str]:
+def _log_lines(rows: int = 160) -> list[str]:
     lines = [",".join(LOG_COLUMNS)]
     for i in range(rows):
         t = 0.01 * i
@@ -91,9 +91,22 @@ def _log_lines(rows: int = 80) -> list[str]:
 LOG_LINES = _log_lines()
 
 
+layout_keys = st.fixed_dictionaries({}, optional={"rotor_angles_deg": any_value, "rotor_directions": any_value,
+                                                 "motor_order": any_value})
+sidecars = st.one_of(
+    st.none(),
+    layout_keys.map(lambda d: yaml.safe_dump(d).encode()),
+    st.dictionaries(st.text(max_size=8), any_value, max_size=5).map(lambda d: yaml.safe_dump(d).encode()),
+    any_value.map(lambda v: yaml.safe_dump(v).encode()),
+    st.binary(max_size=64),
+    st.text(max_size=64).map(str.encode))
+
+
 @st.composite
 def damaged_logs(draw) -> tuple[str, bytes | None]:
     lines = list(LOG_LINES)
+    if not draw(st.booleans()):  # half the cases damage only the sidecar, so the flight fit runs on them
+        return "\n".join(lines) + "\n", draw(sidecars)
     for _ in range(draw(st.integers(0, 4))):
         i = draw(st.integers(0, len(lines) - 1))
         cells = lines[i].split(",")
@@ -112,12 +125,7 @@ def damaged_logs(draw) -> tuple[str, bytes | None]:
     text = "\n".join(lines) + draw(st.sampled_from(["\n", "", "\n\n", ",\n"]))
     if draw(st.booleans()):
         text = text[:draw(st.integers(0, len(text)))]
-    sidecar = draw(st.one_of(
-        st.none(),
-        st.dictionaries(st.text(max_size=8), any_value, max_size=5).map(lambda d: yaml.safe_dump(d).encode()),
-        any_value.map(lambda v: yaml.safe_dump(v).encode()),
-        st.binary(max_size=64),
-        st.text(max_size=64).map(str.encode)))
+    sidecar = draw(sidecars)
     return text, sidecar
 
 

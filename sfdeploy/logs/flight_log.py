@@ -23,6 +23,7 @@ import yaml
 
 from ..errors import InputError
 from ..input_files import load_yaml
+from ..validation import short, vector
 from .csv_text import open_csv
 
 REQUIRED_COLUMNS = (
@@ -67,6 +68,18 @@ def check_values(columns: dict[str, np.ndarray], where: str, row: str = "line", 
             i = int(np.argmax(bad))
             raise InputError(f"{where}: {row} {i + first}, column {name!r}: {x[i]:g} is beyond the plausible "
                              f"|{name}| <= {limit:g}")
+
+
+def _check_layout(meta: dict, where: str) -> None:
+    """The sidecar fields the readers of a log act on: the motor layout of its m1..m4/rpm1..rpm4 columns."""
+    if "rotor_angles_deg" in meta:
+        vector(meta, "rotor_angles_deg", 4, -360.0, 360.0, "deg", f"{where}: ")
+    dirs = meta.get("rotor_directions")
+    if dirs is not None and (not isinstance(dirs, list) or len(dirs) != 4 or any(d not in (-1, 1) for d in dirs)
+                             or any(isinstance(d, bool) for d in dirs)):
+        raise InputError(f"{where}: rotor_directions: expected 4 values each -1 or 1, got {short(dirs)}")
+    if not isinstance(meta.get("motor_order", ""), str):
+        raise InputError(f"{where}: motor_order: expected text, got {short(meta['motor_order'])}")
 
 
 def sidecar_path(csv_path: str | Path) -> Path:
@@ -207,6 +220,7 @@ def read_flight_log(path: str | Path) -> FlightLog:
         meta = {} if meta is None else meta
         if not isinstance(meta, dict):
             raise InputError(f"{where}: expected a YAML mapping, not {type(meta).__name__}")
+        _check_layout(meta, where)
     meta["truncated_rows"] = truncated
     cols = {h: data[:, j] for j, h in enumerate(header) if not (h in OPTIONAL_COLUMNS and np.isnan(data[:, j]).all())}
     check_values(cols, f"flight log {p}")
