@@ -312,3 +312,29 @@ def test_checkpoint_files(released_checkpoint, edits):
 @pytest.fixture(scope="module")
 def released_checkpoint():
     return safe_torch_load(DEFAULT_POLICY / "checkpoint.pt")
+
+
+# -- a PX4 bundle's px4_thrust.yaml ---------------------------------------------------------------------------
+
+@FUZZ
+@given(data=st.data())
+def test_px4_thrust_file(data):
+    from sfdeploy.px4.bundle import load_bundle_thrust
+    from sfdeploy.px4.thrust import px4_thrust_for
+
+    good = px4_thrust_for(load_vehicle(DEFAULT_VEHICLE.parent / "air.yaml")).to_dict()
+    leaves = [p for p in _leaves(good) if p]
+    doc = good
+    for _ in range(data.draw(st.integers(1, 3))):
+        try:
+            doc = _replaced(doc, data.draw(st.sampled_from(leaves)), data.draw(any_value))
+        except (TypeError, KeyError, IndexError):  # a parent replaced before
+            pass
+    bundle = WORK / "bundle"
+    bundle.mkdir(exist_ok=True)
+    (bundle / "px4_thrust.yaml").write_text(yaml.safe_dump(doc))
+    try:
+        thrust = load_bundle_thrust(bundle)
+    except InputError as e:
+        return one_line(e)
+    assert math.isfinite(thrust.hover_thrust()) and 0.0 <= thrust.hover_thrust() <= 1.0

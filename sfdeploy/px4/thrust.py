@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import torch
 
 from ..errors import InputError
+from ..validation import integer, mapping, number
 from ..vehicle import ThrustMap, VehicleModel
 from ..vehicle.thrust_map import px4_thrust_curve, px4_thrust_curve_inverse
 
@@ -74,16 +75,13 @@ class Px4Thrust:
 
     @staticmethod
     def from_dict(d: object, field: str = "px4_thrust") -> "Px4Thrust":
-        if not isinstance(d, dict):
-            raise InputError(f"{field}: expected a mapping")
-        try:
-            out = Px4Thrust(ThrustMap.from_dict(d["motor_map"], 0.0, field=f"{field}.motor_map"), int(d["n_motors"]),
-                            float(d["thr_mdl_fac"]), float(d["battery_nominal"]), float(d["weight"]))
-        except (KeyError, TypeError, ValueError) as e:
-            raise InputError(f"{field}: missing or malformed field {e}") from None
-        if not 0.0 <= out.thr_mdl_fac <= 1.0:
-            raise InputError(f"{field}.thr_mdl_fac: {out.thr_mdl_fac} is outside 0..1")
-        return out
+        d = mapping(d, field)
+        p = f"{field}."
+        if "motor_map" not in d:
+            raise InputError(f"{p}motor_map: missing or malformed field")
+        return Px4Thrust(ThrustMap.from_dict(d["motor_map"], 0.0, field=f"{p}motor_map"),
+                         integer(d, "n_motors", 1, 16, p), number(d, "thr_mdl_fac", 0.0, 1.0, "", p),
+                         number(d, "battery_nominal", 0.5, 60.0, "V", p), number(d, "weight", 1e-3, 1e4, "N", p))
 
 
 def px4_thrust_for(vehicle: VehicleModel, thr_mdl_fac: float | None = None) -> Px4Thrust:
