@@ -1,7 +1,8 @@
 """Policy latency: TorchScript single-observation inference on one CPU thread, p50/p99 over many calls.
 
-Loads ``policy.ts`` of a bundle (default: the released SimpleFlight policy) with plain
-``torch.jit.load`` and times ``module(obs)`` for one (1, 42) observation under
+Loads a bundle (default: the released SimpleFlight policy) as ``fly`` does, with ``load_policy``
+(the network rebuilt from ``checkpoint.pt`` and compiled to TorchScript: the graph of the bundle's
+``policy.ts``, row "torch.jit.load") and times ``module(obs)`` for one (1, 42) observation under
 ``torch.inference_mode()``, as the flight loop calls it; also the frozen module
 (``torch.jit.freeze``, what ``PolicyController`` runs) and ``torch.jit.optimize_for_inference``.
 Each call is timed by the wall clock and by the thread's CPU clock (which does not count the time
@@ -40,7 +41,7 @@ def latencies(module, obs: torch.Tensor, calls: int) -> tuple[np.ndarray, np.nda
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", default=None, help="bundle directory or policy.ts (default: the released policy)")
+    ap.add_argument("--policy", default=None, help="bundle directory or checkpoint.pt (default: the released policy)")
     ap.add_argument("--calls", type=int, default=20000)
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--write", action="store_true", help="write the table into docs/benchmarks.md")
