@@ -101,6 +101,9 @@ def test_real_flights_velocity_drag_first_for_the_horizontal_residual(imrclab, f
     report = model_check(flights / flight, vehicle)
     best = report.ranking.best_for("horizontal force")
     assert best is not None and best.name in ("rotor_drag", "linear_drag")
+    # the best set explains the horizontal force with rotor drag (and the torque with a motor term)
+    shares = {m.effect: m.group for m in report.selection.shares}
+    assert shares.get("rotor_drag") == "horizontal force", shares
     added = add_effects(flights / flight, vehicle, [best.name])
     assert added.reduction("horizontal force") >= 0.15
     k_d = added.vehicle.effects.get("rotor_drag", {}).get("k_d")

@@ -49,8 +49,9 @@ def assert_set(report, hidden: dict, k_f_scale: float):
 def test_k_f_error_and_two_effects_give_k_f_and_the_physical_pair(vehicle):
     """(a) k_f 5 % low + rotor drag + induced inflow -> the k_f finding and {rotor_drag, induced_inflow}.
 
-    By hand, seeds 200-209 (12 s, 200 Hz): the set right in 10 of 10, k_f 0.948-0.951, k_d within 4 %,
-    k_z within 6 % in 9 of 10 (seed 202: +17 %, 2.5 sigma); linear_drag alone scores 0.5-22 below the set.
+    By hand, this test's logs for seeds 200-204 (two each): the set right in 10 of 10, k_f 0.948-0.950,
+    k_d within 3 %, k_z within 8.4 %, linear_drag alone 2.7-30 below the set's score (1.1-13 standard
+    errors). In a batch of ten logs from seed 200 one k_z came out 17 % high (2.5 sigma).
     The first seed is added in one step (`model add rotor_drag,induced_inflow`, k_f refitted) and
     checked again: nothing significant, the held-out force errors fall.
     """
@@ -77,8 +78,9 @@ def test_two_effects_with_the_right_k_f_are_not_lumped_into_linear_drag(vehicle)
     """(b) rotor drag + induced inflow, k_f right -> {rotor_drag, induced_inflow}, not linear_drag.
 
     linear_drag (c_xy, c_z) explains a part of both channels and alone often scores highest of the
-    single candidates; the set search keeps the physical pair. By hand, seeds 200-209: the pair in
-    10 of 10 (linear_drag 0.5-22 below), k_d within 4 %, k_z within 6 % in 9 of 10.
+    single candidates; the set search keeps the physical pair. By hand, this test's logs for seeds
+    200-204 (two each): the pair in 10 of 10 (linear_drag 2.8-30 below, 1.1-13 standard errors), k_d
+    within 3 %, k_z within 8.4 %.
     """
     for log in logs(vehicle, {**DRAG, **INFLOW}, seed=205):
         report = model_check(log, vehicle)
@@ -88,7 +90,8 @@ def test_two_effects_with_the_right_k_f_are_not_lumped_into_linear_drag(vehicle)
 
 def test_k_f_error_alone_is_k_f_and_no_effect(vehicle):
     """(c) k_f 5 % low, nothing else -> the k_f finding, no effect claimed (battery_sag, motor_asymmetry
-    and thrust_linear_term once absorbed the thrust scale). By hand, seeds 300-305: 6 of 6, k_f 0.950-0.9502."""
+    and thrust_linear_term once absorbed the thrust scale). By hand, this test's logs for seeds 300-302
+    (two each): 6 of 6 with no significant candidate, k_f 0.9495-0.9502."""
     for log in logs(vehicle, {}, k_f_scale=0.95, seed=300):
         report = model_check(log, vehicle)
         assert report.k_f_mismatch and report.k_f_scale == pytest.approx(0.95, abs=0.003)
@@ -102,9 +105,10 @@ def test_motor_asymmetry_and_rotor_drag_are_both_found(vehicle):
 
     To first order an asymmetry is a CoM offset (a torque proportional to the thrust), and its trace in
     the vertical force is a thrust scale (k_f's); only the differential thrust of manoeuvres tells the
-    two apart, so this case flies 20 s. By hand, seeds 300-305 (20 s): the set right in 5 of 6,
-    {rotor_drag, com_offset} 11-14 below it (se 7-9); in the sixth com_offset wins by 0.3 with
-    motor_asymmetry listed as a rival within noise. With 4 % factors at 12 s com_offset won 2 of 6.
+    two apart, so this case flies 20 s. By hand, this test's logs for seeds 300-302 (two each): the
+    set right in 5 of 6, k_d within 3 %, {rotor_drag, com_offset} 5-24 below it (2-10 standard
+    errors); in the sixth {com_offset, rotor_drag} wins by 0.2 (se 3.4) and the right set is listed as
+    a rival within noise. With 4 % factors and 12 s logs com_offset won 2 of 6.
     """
     hidden = {"motor_asymmetry": {"scale": [1.06, 0.95, 0.94, 1.05]}, **DRAG}
     for log in logs(vehicle, hidden, seconds=20.0, seed=300):
