@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 
 from rich.console import Console
+from rich.markup import escape
 
 from ..errors import InputError
 from ..paths import DEFAULT_VEHICLE, display, resolve
@@ -132,7 +133,7 @@ def _finish(args: argparse.Namespace, reports: list, plotters: list, stem: str) 
         if counts:
             out.print(f"samples: {counts}")
         for note in rep.notes:
-            out.print(f"note: {note}")
+            out.print(f"note: {escape(note)}")
         for plot in rep.plots:
             out.print(f"plot: {display(plot)}")
     if written:

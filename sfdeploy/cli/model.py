@@ -6,6 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
+from rich.markup import escape
 from rich.table import Table
 
 from ..errors import InputError
@@ -150,7 +151,7 @@ def _print_check(rep, args, vehicle) -> None:
                   f"{rep.block_s * 1e3:.0f} ms in flight; effects in the model: "
                   f"{', '.join(rep.effects_in_model) or 'none'}")
     for note in rep.notes:
-        console.print(f"[yellow]note:[/] {note}")
+        console.print(f"[yellow]note:[/] {escape(note)}")
     t = Table(title="One-step prediction error (measured - model, all blocks in flight)")
     for col in ("axis", "unit", "measured RMS", "residual RMS", "residual mean", "residual as accel.", "explained"):
         t.add_column(col, justify="right")
@@ -262,7 +263,7 @@ def _print_candidates(rep, tf: float) -> None:
 
     for r in rep.ranking.results:
         if not r.identifiable and worth(r):
-            console.print(f"[yellow]not identifiable from this log:[/] {r.name}: {r.unidentified[r.name]}")
+            console.print(f"[yellow]not identifiable from this log:[/] {r.name}: {escape(r.unidentified[r.name])}")
     quiet = [r.name for r in rep.ranking.results if not r.identifiable and not worth(r)]
     if quiet:
         console.print(f"[dim]n.i. = not identifiable from this log (and no held-out gain worth its parameters): "
