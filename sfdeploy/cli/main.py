@@ -42,7 +42,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM / SIGHUP during `fly` (sfdeploy.flight.interrupts)
         code = getattr(e, "exit_code", 130)
-        print(f"error: interrupted ({signal.Signals(code - 128).name})", file=sys.stderr)
+        by = "" if code == 130 else f" by {signal.Signals(code - 128).name}"
+        print(f"error: interrupted{by}", file=sys.stderr)
         return code
 
 

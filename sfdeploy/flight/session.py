@@ -63,6 +63,7 @@ def fly(link: Link, controller: Controller, track: Trajectory, options: FlyOptio
     if not (isinstance(period, (int, float)) and math.isfinite(period) and period > 0):
         raise InputError(f"controller {controller.name}: control period {period!r} s is not a positive number")
     monitor = SafetyMonitor(safety, period)
+    writer = None
     try:
         link.connect()  # (a link that fails to connect stops and closes itself; stopping again is harmless)
         if on_connected is not None:
@@ -86,11 +87,13 @@ def fly(link: Link, controller: Controller, track: Trajectory, options: FlyOptio
         })
         if stops is not None:
             stops.hold()  # from here the loop polls the stop signals
-    except BaseException:
+    except BaseException as e:
         if stops is not None:
             stops.hold()
         link.stop_motors()
         link.close()
+        if writer is not None:
+            writer.close({"completed": False, "reason": f"stopped before the first period: {e!r}", "steps": 0})
         raise
     result = run_flight(link, controller, plan, writer, monitor, period=period, on_tick=on_tick, connect=False,
                         stops=stops)
