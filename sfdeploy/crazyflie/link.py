@@ -8,7 +8,11 @@
    quaternion + gyro + battery, and motors/accelerometer/rpm;
 4. with ``state_source="mocap"``: stream the mocap pose to the vehicle (extpose);
 5. reset the Kalman filter and wait until ``kalman.varPX/PY/PZ`` stay below a threshold;
-6. clear the thrust lock with zero-thrust setpoints.
+6. check the firmware supervisor's ``supervisor.info`` (logged with the variances): a vehicle that is
+   emergency-stopped (locked until restarted), crashed, tumbled, already flying, not armed or unable
+   to fly is refused with a LinkError that says which, before any thrust (:mod:`.supervisor`;
+   firmware without the variable is not checked, and the sidecar says so);
+7. clear the thrust lock with zero-thrust setpoints.
 
 :meth:`send` maps CTBR through :func:`.setpoint.ctbr_to_legacy` with the
 measured battery voltage; motor and rpm columns come back in the vehicle's
@@ -33,6 +37,7 @@ from ..links.base import Link, StateSample
 from ..types import CTBR, State
 from ..units import deg_to_rad, g_to_mps2, pwm_to_fraction, rpm_to_rad_s
 from ..vehicle import VehicleModel
+from . import supervisor
 from .connection import CflibConnection
 from .firmware import WATCHDOG_SHUTDOWN_S
 from .mocap import MocapSource
@@ -55,6 +60,7 @@ BLOCKS: dict[str, list[tuple[str, str]]] = {
     + [(f"rpm.m{i}", "uint16_t") for i in range(1, 5)],
     "kalman": [(f"kalman.varP{n}", "float") for n in ("X", "Y", "Z")],
 }
+SUPERVISOR_INFO = ("supervisor.info", "uint16_t")  # joins the kalman block when the firmware has it
 """Log blocks (variable, cflib fetch type); each fits the 26-byte limit. ``rpm.*`` is dropped
 when the vehicle has no RPM deck."""
 
@@ -147,6 +153,7 @@ class CrazyflieLink(Link):
         self.stop_requested_at: float | None = None  # time.time() when stop_motors was called
         self.stop_sent_at: float | None = None  # time.time() when the first stop left
         self.closed_cleanly: bool | None = None
+        self.supervisor_info: int | None = None  # the firmware supervisor's state bits, read while connecting
 
     # -- connection -----------------------------------------------------------
     def connect(self) -> None:
@@ -164,6 +171,7 @@ class CrazyflieLink(Link):
             self._wait(lambda: self._att is not None and self._pv is not None
                        and (self.mocap is None or self._mocap_pose is not None), 3.0, "no state from the vehicle")
             self._converge(cf)
+            self._check_supervisor()
             for _ in range(THRUST_LOCK_PACKETS):
                 cf.commander.send_setpoint(0.0, 0.0, 0.0, 0)
                 time.sleep(0.01)
@@ -183,11 +191,13 @@ class CrazyflieLink(Link):
     def _start_blocks(self, cf) -> None:
         from cflib.crazyflie.log import LogConfig
 
-        has_rpm = "rpm" in cf.log.toc.toc
+        toc = cf.log.toc.toc
+        has_rpm = "rpm" in toc
+        has_supervisor = "info" in toc.get("supervisor", {})
         callbacks = {"pv": self._on_pv, "att": self._on_att, "extras": self._on_extras, "kalman": self._on_kalman}
         for key, variables in BLOCKS.items():
             conf = LogConfig(name=f"sfdeploy_{key}", period_in_ms=LOG_PERIOD_MS)
-            for name, fetch in variables:
+            for name, fetch in variables + ([SUPERVISOR_INFO] if key == "kalman" and has_supervisor else []):
                 if has_rpm or not name.startswith("rpm."):
                     conf.add_variable(name, fetch)
             try:
@@ -206,6 +216,14 @@ class CrazyflieLink(Link):
         self._wait(lambda: len(self._var) == VAR_SAMPLES and max(self._var) < VAR_THRESHOLD, self.converge_timeout,
                    f"the state estimate did not converge (kalman.varP* < {VAR_THRESHOLD:g} m^2)")
         self._blocks.pop("kalman").delete()
+
+    def _check_supervisor(self) -> None:
+        """Refuse a vehicle whose firmware supervisor does not let it fly (see :mod:`.supervisor`)."""
+        if self.supervisor_info is None:
+            return  # firmware without supervisor.info: nothing to check (describe() records it)
+        why = supervisor.refusal(self.supervisor_info)
+        if why is not None:
+            raise LinkError(f"{self.uri}: the Crazyflie cannot take off: {why}")
 
     # -- incoming data (cflib's thread) -----------------------------------------
     def _count_rx(self, _pk) -> None:
@@ -255,6 +273,8 @@ class CrazyflieLink(Link):
     def _on_kalman(self, stamp: int, data: dict, _conf) -> None:
         with self._lock:
             self._var.append(max(data[name] for name, _ in BLOCKS["kalman"]))
+            if SUPERVISOR_INFO[0] in data:
+                self.supervisor_info = int(data[SUPERVISOR_INFO[0]])
 
     def _on_mocap(self, p: tuple, q: tuple, now: float) -> None:
         with self._lock:
@@ -363,5 +383,7 @@ class CrazyflieLink(Link):
                 "param_sets": list(self.param_set_names),
                 "params_changed": {c.name: c.after for c in self.changes},
                 "connect_time_s": self.conn.connect_time, "log_period_ms": LOG_PERIOD_MS,
+                "supervisor": ("not reported" if self.supervisor_info is None
+                               else sorted(supervisor.flags(self.supervisor_info))),
                 "log_blocks": {k: [n for n, _ in v] for k, v in BLOCKS.items() if k != "kalman"}}
 

@@ -51,7 +51,7 @@ from ..sim import Simulator
 from ..sim.rate_control import make_rate_controller
 from ..sim.realtime import RealtimeVehicle, Snapshot
 from ..vehicle import VehicleModel
-from . import crtp
+from . import crtp, supervisor
 from .commander_packets import Unsupported, decode_generic, handle_high_level
 from .firmware import FirmwareCommander, KalmanVariance
 from .motors import firmware_to_vehicle_rotors
@@ -745,10 +745,9 @@ class SimCrazyflie:
         return self.commander.command(tuple(s.p[0].tolist()), tuple(s.v[0].tolist()), tuple(s.q[0].tolist()), sim_time)
 
     def _supervisor_bits(self, flying: bool) -> int:
-        c = self.commander
-        armed = not c.emergency_stopped
-        bits = (armed << 0) | (armed << 1) | (armed << 2) | (armed << 3) | (flying << 4) | (c.emergency_stopped << 6)
-        return int(bits)
+        """``supervisor.info``: an auto-arming CF2.1, armed and able to fly until an emergency stop locks it."""
+        ok = not self.commander.emergency_stopped
+        return supervisor.pack(can_be_armed=ok, armed=ok, auto_armed=True, can_fly=ok, flying=flying, locked=not ok)
 
     def _readout(self, snap: Snapshot) -> Readout:
         s = snap.state
