@@ -3,9 +3,11 @@
 connect(): opens the connection (``udpin:127.0.0.1:14540`` listens where PX4 SITL's offboard link
 sends), sends a 1 Hz HEARTBEAT as an onboard controller (system 1, component 191), waits for PX4's
 heartbeat, asks for ODOMETRY at 100 Hz (if PX4 refuses: LOCAL_POSITION_NED + ATTITUDE_QUATERNION),
-HIGHRES_IMU and SYS_STATUS, reads COM_OF_LOSS_T and THR_MDL_FAC, streams idle setpoints (zero
-thrust and rates) for more than 1 s, asks for OFFBOARD and arms. A refusal ends connect() with a
-LinkError that says what PX4 answered; after a refused OFFBOARD nothing is armed.
+HIGHRES_IMU, SYS_STATUS and EXTENDED_SYS_STATE, reads COM_OF_LOSS_T and THR_MDL_FAC, checks that PX4
+may take off (not armed already, its HEARTBEAT system status not in a failsafe, boot or calibration
+state, its landed state ON_GROUND where it reports one), streams idle setpoints (zero thrust and rates)
+for more than 1 s, asks for OFFBOARD and arms. A refusal ends connect() with a LinkError that says
+what PX4 answered; after a refused OFFBOARD nothing is armed.
 
 send(): CTBR -> SET_ATTITUDE_TARGET with type_mask 128. Thrust in N becomes PX4's normalised thrust
 through :mod:`sfdeploy.px4.thrust` at the reported battery voltage; body rates go FLU -> FRD and are
@@ -32,7 +34,9 @@ stop_motors() (the loop calls it however the flight ends), what it sends:
   setpoints for 0.5 s, then MAV_CMD_COMPONENT_ARM_DISARM param1 = 0;
 - otherwise, or if PX4 refuses that disarm: MAV_CMD_DO_SET_MODE to AUTO.LAND (MAV_CMD_NAV_LAND if
   that is refused); PX4 then lands and disarms itself (COM_DISARM_LAND);
-- never a forced disarm in the air.
+- never a forced disarm in the air;
+- nothing if the link never engaged (refused before its first idle setpoint: e.g. PX4 was armed by
+  someone else).
 """
 
 from __future__ import annotations
@@ -83,6 +87,13 @@ class _Heartbeat:
     armed: bool
     autopilot: int
     time: float  # monotonic
+    system_status: int = mavlink.MAV_STATE_STANDBY  # MAV_STATE
+
+
+NOT_READY_STATES = (mavlink.MAV_STATE_UNINIT, mavlink.MAV_STATE_BOOT, mavlink.MAV_STATE_CALIBRATING,
+                    mavlink.MAV_STATE_CRITICAL, mavlink.MAV_STATE_EMERGENCY, mavlink.MAV_STATE_POWEROFF,
+                    mavlink.MAV_STATE_FLIGHT_TERMINATION)
+"""HEARTBEAT system_status values in which PX4 is not armed for an offboard flight."""
 
 
 class Px4Link(Link):
@@ -117,6 +128,7 @@ class Px4Link(Link):
         self._attitude = None  # latest ATTITUDE_QUATERNION (LOCAL_POSITION_NED + ATTITUDE_QUATERNION source)
         self._vbat: float | None = None
         self._accel: tuple[float, float, float] | None = None  # body FRD, m/s^2
+        self._landed_state: int | None = None  # EXTENDED_SYS_STATE's MAV_LANDED_STATE (None: not reported)
         self._texts: collections.deque = collections.deque(maxlen=8)
         self._params: dict[str, float] = {}
         self._fault: str | None = None
@@ -188,8 +200,23 @@ class Px4Link(Link):
         self._origin_z = float(self._sample().state.p[0, 2])
         self._read_params()
 
+    def _preflight(self) -> None:
+        """Refuse to arm a PX4 that reports a state it must not take off from (before anything is sent)."""
+        status = self._hb.system_status
+        if status in NOT_READY_STATES:
+            text = self._recent_text(0.0)
+            raise LinkError(f"PX4 is not ready to fly (system status {mavlink.enums['MAV_STATE'][status].name}"
+                            f"{'; ' + text if text else ''}); not arming")
+        deadline = time.monotonic() + 0.5
+        while self._landed_state is None and time.monotonic() < deadline:  # it comes at 5 Hz (1 Hz by default)
+            time.sleep(0.01)
+        if self._landed_state not in (None, mavlink.MAV_LANDED_STATE_ON_GROUND):
+            name = mavlink.enums["MAV_LANDED_STATE"][self._landed_state].name
+            raise LinkError(f"PX4 is not on the ground (landed state {name}); not arming")
+
     def _engage(self) -> None:
         o = self.options
+        self._preflight()
         self._set_phase("prearm")  # the I/O thread streams idle setpoints from now on
         time.sleep(o.offboard_stream_time)
         result = self._command(mavlink.MAV_CMD_DO_SET_MODE, [CUSTOM_MODE, MAIN_OFFBOARD, 0])
@@ -222,7 +249,8 @@ class Px4Link(Link):
             self._source = "LOCAL_POSITION_NED+ATTITUDE_QUATERNION"
             log.warning("PX4 refused ODOMETRY (%s); using LOCAL_POSITION_NED + ATTITUDE_QUATERNION",
                         self._answer(odometry))
-        for msg_id, rate in ((mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, hz), (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 5.0)):
+        for msg_id, rate in ((mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, hz), (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 5.0),
+                             (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0)):
             if self._stream(msg_id, rate) != ACCEPTED:
                 log.warning("PX4 refused message %d at %g Hz (its log columns stay empty)", msg_id, rate)
 
@@ -309,6 +337,8 @@ class Px4Link(Link):
                           (a.rollspeed, a.pitchspeed, a.yawspeed), msg.time_boot_ms * 1e-3)
         elif kind == "SYS_STATUS" and msg.voltage_battery not in (0, 65535):
             self._vbat = millivolts_to_volts(msg.voltage_battery)
+        elif kind == "EXTENDED_SYS_STATE":
+            self._landed_state = msg.landed_state
         elif kind == "HIGHRES_IMU":
             self._accel = (msg.xacc, msg.yacc, msg.zacc)
         elif kind == "STATUSTEXT":
@@ -319,7 +349,7 @@ class Px4Link(Link):
 
     def _on_heartbeat(self, msg) -> None:
         hb = _Heartbeat(msg.custom_mode, bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), msg.autopilot,
-                        time.monotonic())
+                        time.monotonic(), msg.system_status)
         self._hb = hb
         if self._phase in ("armed_idle", "flight"):
             if hb.custom_mode != MODE_OFFBOARD:
@@ -449,10 +479,11 @@ class Px4Link(Link):
         if self._worker is None or not self._worker.alive:
             return
         with self._lock:
+            engaged = self._phase not in ("connecting", "closed")  # idle setpoints, OFFBOARD or arming were sent
             self._phase = "stopping"
             hb = self._hb
         sample = self._sample()
-        if hb is None or not hb.armed:
+        if hb is None or not hb.armed or not engaged:  # (a vehicle armed by someone else is left to them)
             return
         on_ground = False
         if sample is not None and self._origin_z is not None:

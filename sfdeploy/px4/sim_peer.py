@@ -4,8 +4,9 @@ Like PX4 SITL's offboard link it sends to the companion computer's port (``udpou
 as system 1, component 1, and answers whoever talks back. What it models (reference/PX4.md):
 - HEARTBEAT at 1 Hz with the PX4 custom mode (main << 16 | sub << 24) and the armed bit (128);
   it boots disarmed in Hold (AUTO.LOITER) on the ground;
-- SET_MESSAGE_INTERVAL for ODOMETRY, LOCAL_POSITION_NED, ATTITUDE_QUATERNION, HIGHRES_IMU and
-  SYS_STATUS (SYS_STATUS at 1 Hz by default), sent after each simulator step that is due;
+- SET_MESSAGE_INTERVAL for ODOMETRY, LOCAL_POSITION_NED, ATTITUDE_QUATERNION, HIGHRES_IMU,
+  SYS_STATUS and EXTENDED_SYS_STATE (the last two at 1 Hz by default; the landed state ON_GROUND or
+  IN_AIR from its land detector), sent after each simulator step that is due;
   ODOMETRY is frame LOCAL_NED with its velocity in LOCAL_NED (PX4 >= 1.14) or body FRD (older);
 - SET_ATTITUDE_TARGET in body-rate mode (type_mask 128): normalised thrust and FRD rates go to the
   simulator running PX4's rate controller, allocator and thrust curve (``px4_rate``);
@@ -53,7 +54,8 @@ OFFBOARD_LOSS_ACTIONS = {"land": (MODE_LAND, 4), "hold": (MODE_HOLD, 5)}  # mode
 VELOCITY_FRAMES = {"ned": mavlink.MAV_FRAME_LOCAL_NED, "body": mavlink.MAV_FRAME_BODY_FRD}
 STREAMS = {mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
            mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
-           mavlink.MAVLINK_MSG_ID_SYS_STATUS}
+           mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE}
+DEFAULT_STREAMS = (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)  # at 1 Hz
 _RATES_IGNORED = 0b111  # ATTITUDE_TARGET_TYPEMASK_BODY_{ROLL,PITCH,YAW}_RATE_IGNORE
 _THRUST_IGNORED = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 _MIN_STREAM_HZ = 2.0  # PX4 drops out of offboard below 2 Hz of setpoints
@@ -113,7 +115,7 @@ class _Commander:
     stream_start: float = -math.inf
     setpoints: int = 0
     target: _HoldOrLand | None = None
-    streams: dict[int, float] = field(default_factory=lambda: {mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0})
+    streams: dict[int, float] = field(default_factory=lambda: dict.fromkeys(DEFAULT_STREAMS, 1.0))
 
 
 class Px4SimPeer:
@@ -288,6 +290,9 @@ class Px4SimPeer:
             elif m == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
                 mv = int(round(float(s.vbat[0]) * 1000.0))
                 conn.mav.sys_status_send(0, 0, 0, 0, mv, -1, -1, 0, 0, 0, 0, 0, 0)
+            elif m == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+                landed = mavlink.MAV_LANDED_STATE_ON_GROUND if self._c.landed else mavlink.MAV_LANDED_STATE_IN_AIR
+                conn.mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
 
     def _on_message(self, msg) -> None:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -349,7 +354,7 @@ class Px4SimPeer:
                 mid, interval = int(p[0]), p[1]
                 if mid not in STREAMS or (mid == mavlink.MAVLINK_MSG_ID_ODOMETRY and not self.config.odometry):
                     return mavlink.MAV_RESULT_UNSUPPORTED
-                if interval < 0 or (interval == 0 and mid != mavlink.MAVLINK_MSG_ID_SYS_STATUS):
+                if interval < 0 or (interval == 0 and mid not in DEFAULT_STREAMS):
                     c.streams.pop(mid, None)
                 else:
                     c.streams[mid] = 1.0 if interval == 0 else max(interval * 1e-6, self.sim.dt)
