@@ -10,6 +10,7 @@ from pathlib import Path
 from rich.table import Table
 
 from ..flight.interrupts import StopSignals
+from ..flight.outcome import flight_outcome
 from ..flight.safety import SafetyConfig
 from ..flight.session import FlyOptions, fly
 from ..links import open_link
@@ -22,7 +23,11 @@ from .common import (add_controller_args, add_effects_arg, add_vehicle_arg, cons
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fly", help="fly a trajectory (bundled simulator by default)",
-                       description="Fly a policy along a trajectory and write the flight log and a path plot.")
+                       description="Fly a policy along a trajectory and write the flight log and a path plot.",
+                       epilog="exit codes: 0 completed; 1 unexpected error (the vehicle was stopped first); 2 bad "
+                              "input, or the vehicle cannot fly (refused before take-off); 3 crashed, deviated, "
+                              "safety-stopped or link lost (no MED); 128+n stopped by signal n (130 Ctrl-C, "
+                              "143 SIGTERM, 129 SIGHUP)")
     p.add_argument("--traj", default="figure8", help=f"trajectory: {', '.join(TRAJECTORIES)}")
     p.add_argument("--speed", default=None, help="figure8: slow|normal|fast; pentagram: slow|fast")
     p.add_argument("--laps", type=float, default=3, help="laps of a periodic trajectory (default 3)")
@@ -103,11 +108,13 @@ def run(args: argparse.Namespace) -> int:
         summary = fly(link, controller, track, options, safety, meta, on_tick=status.tick, stops=stops)
     wall = time.perf_counter() - started
     res, m = summary.result, summary.metrics
+    outcome = flight_outcome(res, m)
     speed = args.speed or {"figure8": "normal", "pentagram": "slow"}.get(args.traj, "-")
     out = {
         "trajectory": args.traj, "speed": speed, "laps": args.laps if track.lap_time else None,
-        **flight_errors(m),
-        "crashed": None if m is None else m.failed, "failure": None if m is None else (m.reason or None),
+        **flight_errors(m if outcome.scored else None), **outcome.to_dict(),
+        "crashed": True if m is not None and m.failed else (False if outcome.scored else None),
+        "failure": m.reason if m is not None and m.failed else None,
         "completed": res.completed, "reason": res.reason,
         "log": str(summary.log_path), "plot": None if summary.plot_path is None else str(summary.plot_path),
         "steps": res.steps, "wall_time_s": wall, "loop": res.stats.summary(), "controller": controller.name,
@@ -117,23 +124,22 @@ def run(args: argparse.Namespace) -> int:
         print_json(out)
     else:
         table = Table(title=f"sfdeploy fly — {controller.name} over {link.name} (errors in m)")
-        for col in ("trajectory", "speed", "laps", "MED x-y", "MED 3-D", "z mean", "max x-y", "crashed"):
+        for col in ("trajectory", "speed", "laps", "MED x-y", "MED 3-D", "z mean", "max x-y", "result"):
             table.add_column(col, justify="right")
         table.add_row(args.traj, speed, f"{args.laps:g}" if track.lap_time else "-", fmt_m(out["med_xy_m"]),
                       fmt_m(out["med_3d_m"]), fmt_m(out["z_mean_m"], signed=True), fmt_m(out["max_error_m"]),
-                      "-" if m is None else (f"yes ({m.reason})" if m.failed else "no"))
+                      outcome.label)
         console.print(table)
         if not res.completed:
             console.print(f"[bold red]flight stopped:[/] {res.reason}")
+        if outcome.kind != "completed":
+            console.print(f"[bold red]result:[/] {outcome.text} (exit {outcome.exit_code})")
         console.print(f"flight log: {summary.log_path}")
         if summary.plot_path:
             console.print(f"path plot:  {summary.plot_path}")
     if res.error is not None:
         print(f"error: {res.reason}", file=sys.stderr)
-        return 1
-    if res.stop_signal is not None:
-        return 128 + res.stop_signal
-    return 0 if res.completed else 3
+    return outcome.exit_code
 
 
 class _Status:

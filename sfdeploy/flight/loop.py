@@ -63,6 +63,7 @@ class FlightResult:
     stats: LoopStats
     error: BaseException | None = None  # an unexpected exception, after the vehicle was stopped
     stop_signal: int | None = None  # the signal (SIGINT, SIGTERM, SIGHUP) that ended the flight
+    ended_by: str = "plan"  # plan | signal | safety | link | error
 
 
 _ROW_VALUES = ("x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz",
@@ -89,7 +90,7 @@ def run_flight(link: Link, controller: Controller, plan: FlightPlan, writer: Fli
     """
     stats = LoopStats()
     steps = 0
-    reason, completed, error, stop_signal = "plan complete", False, None, None
+    reason, completed, error, stop_signal, ended_by = "plan complete", False, None, None, "plan"
     try:
         n_steps = int(math.ceil(plan.duration / period - 1e-9))
         times = torch.arange(n_steps, dtype=torch.float64) * period  # plan time of each period, s
@@ -128,14 +129,14 @@ def run_flight(link: Link, controller: Controller, plan: FlightPlan, writer: Fli
                     stats.deadline_misses += 1
         completed = True
     except KeyboardInterrupt as e:  # Ctrl-C, or an OperatorStop for SIGINT, SIGTERM or SIGHUP
-        stop_signal = getattr(e, "signum", signal.SIGINT)
+        stop_signal, ended_by = getattr(e, "signum", signal.SIGINT), "signal"
         reason = stop_reason(stop_signal)
     except SafetyStop as e:
-        reason = f"safety stop: {e}"
+        reason, ended_by = f"safety stop: {e}", "safety"
     except LinkError as e:
-        reason = f"link error: {e}"
+        reason, ended_by = f"link error: {e}", "link"
     except Exception as e:  # any other failure still stops the vehicle first
-        reason = f"exception: {type(e).__name__}: {e}"
+        reason, ended_by = f"exception: {type(e).__name__}: {e}", "error"
         error = e
     finally:
         if stops is not None:
@@ -150,4 +151,4 @@ def run_flight(link: Link, controller: Controller, plan: FlightPlan, writer: Fli
                 summary["signals"] = [signal_name(s) for s, _ in stops.received]
                 summary["stop_after_signal_s"] = max(0.0, stop_at - stops.first_at)
             writer.close(summary)
-    return FlightResult(completed, reason, steps, str(writer.path), stats, error, stop_signal)
+    return FlightResult(completed, reason, steps, str(writer.path), stats, error, stop_signal, ended_by)
