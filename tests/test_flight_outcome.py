@@ -113,10 +113,11 @@ def test_a_px4_that_is_not_on_the_ground_is_refused(px4_peer):
 
 # -- results -----------------------------------------------------------------------------------------------
 def test_a_flight_that_deviates_exits_3_with_no_med(capsys, tmp_path):
-    """The simulated vehicle has k_f 1.3x while the link believes the IMRCLab Crazyflie: it flies the whole plan
-    but far from the reference."""
+    """The simulated vehicle has k_f 1.3x while the link believes the IMRCLab Crazyflie (and flies the policy's
+    raw Newtons): it flies the whole plan, but far from the reference."""
     code, out = _cli_json(capsys, "--vehicle", str(CALIBRATION_DIR / "crazyflie21_simpleflight_kf130.yaml"),
-                          "--calibration", str(CALIBRATION_DIR / "cf21_imrclab.yaml"), "--laps", "1", "-o", str(tmp_path))
+                          "--calibration", str(CALIBRATION_DIR / "cf21_imrclab.yaml"), "--no-retarget", "--laps", "1",
+                          "-o", str(tmp_path))
     assert code == 3 and out["exit_code"] == 3 and out["completed"]
     assert out["outcome"] == "deviated" and out["crashed"] and out["failure"] == "deviated > 1 m"
     assert out["med_m"] is None and out["med_xy_m"] is None and out["med_3d_m"] is None and out["max_error_m"] is None
