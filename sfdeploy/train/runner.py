@@ -67,7 +67,6 @@ class Trainer:
         self.name = name or self.out.name
         self.command = command
         torch.set_num_threads(cfg.threads)
-        torch.set_flush_denormal(True)  # denormal Adam moments make CPU updates several times slower
         if cfg.deterministic:
             torch.use_deterministic_algorithms(True)
         torch.manual_seed(cfg.seed)
@@ -228,16 +227,24 @@ class Trainer:
                                 (cfg.time_limit_minutes > 0 and s.wall_time >= 60 * cfg.time_limit_minutes))
 
     def train(self, on_iteration: Callable[[dict], None] | None = None) -> TrainState:
-        """Iterate until total_frames or the time limit; checkpoint every cfg.checkpoint_every iterations and at the end."""
-        while not self.done():
-            row = self.iterate()
-            if on_iteration is not None:
-                on_iteration(row)
-            if self.state.iteration % self.cfg.checkpoint_every == 0:
-                t0 = time.perf_counter()
-                self.save()
-                self.state.wall_time += time.perf_counter() - t0
-        self.save()
+        """Iterate until total_frames or the time limit; checkpoint every cfg.checkpoint_every iterations and at the end.
+
+        Denormals are flushed to zero while it trains (denormal Adam moments make CPU updates several
+        times slower) and set back to IEEE subnormals (torch's default) afterwards: the setting is process-wide,
+        and other code in the same process (readers, fits, property tests) needs subnormals."""
+        torch.set_flush_denormal(True)
+        try:
+            while not self.done():
+                row = self.iterate()
+                if on_iteration is not None:
+                    on_iteration(row)
+                if self.state.iteration % self.cfg.checkpoint_every == 0:
+                    t0 = time.perf_counter()
+                    self.save()
+                    self.state.wall_time += time.perf_counter() - t0
+            self.save()
+        finally:
+            torch.set_flush_denormal(False)
         return self.state
 
     # -- evaluation -----------------------------------------------------------
