@@ -42,3 +42,28 @@ def test_init_freezes_the_actor_while_the_critic_warms_up_then_learns(vehicle, t
     tuned = load_checkpoint(tmp_path / "tuned" / "checkpoint.pt")
     for k, v in released["actor"].items():
         assert torch.equal(tuned["actor"][k], v) != k.startswith(("mean.", "log_std")), k
+
+
+def test_the_shipped_finetuned_policy_beats_the_retargeted_released_one_in_3d():
+    """policies/cf21_imrclab_finetuned on its vehicle (effects on), figure-eight normal: 3-D MED at or below the
+    released policy's retargeted to that vehicle, and closer to the reference altitude."""
+    from sfdeploy.control import PolicyController
+    from sfdeploy.evaluate import BENCHMARK, evaluate
+    from sfdeploy.paths import CALIBRATION_DIR, POLICIES_DIR
+    from sfdeploy.policy import LoadedPolicy, load_policy
+    from sfdeploy.policy.retarget import deploy_metadata
+    from sfdeploy.vehicle import load_vehicle
+
+    vehicle = load_vehicle(CALIBRATION_DIR / "cf21_imrclab_jana00.yaml")
+    assert set(vehicle.effects) == {"motor_asymmetry", "rotor_drag"}
+    released = load_policy(DEFAULT_POLICY)
+    meta, done = deploy_metadata(released.metadata, vehicle)
+    assert done.thrust_scale == pytest.approx(0.0347 / 0.0321)
+    tuned = load_policy(POLICIES_DIR / "cf21_imrclab_finetuned")
+    assert tuned.metadata.vehicle.name == vehicle.name and deploy_metadata(tuned.metadata, vehicle)[1] is None
+    r = evaluate(PolicyController(LoadedPolicy(released.module, meta, released.path)), vehicle, (BENCHMARK[1],))
+    t = evaluate(PolicyController(tuned), vehicle, (BENCHMARK[1],))
+    r, t = r[0].summary, t[0].summary
+    print(f"figure-eight normal 3-D MED: released retargeted {r.med_3d:.4f}, fine-tuned {t.med_3d:.4f} m; "
+          f"z mean {r.z_mean:+.4f}, {t.z_mean:+.4f} m")
+    assert t.failures == 0 and t.med_3d <= r.med_3d and abs(t.z_mean) < abs(r.z_mean)
