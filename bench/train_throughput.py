@@ -2,6 +2,7 @@
 and of the PPO update (4 epochs x 16 minibatches), at 1024, 4096 and 8192 environments.
 
 Run by hand:  python bench/train_throughput.py [--widths 256,64] [--envs 1024,4096,8192] [--threads 2] [--write]
+              [--section "## Training throughput, 1 thread"]
 Prints a markdown table (and where the rollout time goes); ``--write`` puts it into the
 ``## Training throughput`` section of docs/benchmarks.md.
 """
@@ -69,9 +70,10 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--write", action="store_true", help="write the table to docs/benchmarks.md")
+    ap.add_argument("--section", default=SECTION, help=f"the section of docs/benchmarks.md to write (default {SECTION!r})")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)  # (each Trainer sets it again from its config)
-    lines = [SECTION, "",
+    lines = [args.section, "",
              f"`python bench/train_throughput.py --threads {args.threads}`: {machine_line(torch.get_num_threads())}. "
              "One iteration = rollout "
              f"of {args.steps} steps of every env (simulator, observation, reward, resets, actor sampling) + PPO update "
@@ -94,7 +96,7 @@ def main() -> None:
                          f"{p['env step (sim + reward + resets)']:.2f} | {r['others']:.2f}{busy} |")
             print(lines[-1], flush=True)
     if args.write:
-        write_section(SECTION, "\n".join(lines))
+        write_section(args.section, "\n".join(lines))
         print(f"written to {DOC}")
 
 

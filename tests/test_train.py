@@ -179,15 +179,29 @@ def greedy_return(tr: Trainer, steps: int = 200) -> float:
     return float(ret.mean())
 
 
+HOVER_ITERATIONS = 80
+HOVER_MARGIN = 1.2
+
+
 def test_short_run_learns_to_hover(vehicle, tmp_path):
+    """80 iterations (164 k frames) on the hover task more than pay back: greedy return after > 1.2 x before.
+
+    No CPU reproduces another's training trajectory (float rounding changes the actions sampled and
+    all that follows), so the margin has to hold over seeds, as it must over CPUs. Measured with this
+    test's run at seed=0..7, torch threads 1, Intel Xeon AVX-512 (2026-12-15): after / before =
+    2.81, 3.22, 3.17, 1.35, 2.81, 2.05, 3.98, 2.87 (before 462 .. 662, after 649 .. 1980): the margin
+    1.2 is 11 % below the smallest. Threads 2 changes the trajectory as a seed does (seed 0 at 20
+    iterations: 668.0 with 1 thread, 705.7 with 2). The 20-iteration run this test had before gave
+    1.01 .. 1.28 x over seeds 0..9 (seed 0: 662.5 -> 668.0, the failure that started issue 11).
+    """
     cfg = tiny("num_envs=128", "rollout_steps=16", "trajectories.polynomial=0", "trajectories.zigzag=0",
-               "trajectories.hover=1", "reset_tilt=0", "ppo.lr=3e-3", "ppo.epochs=4", "total_frames=40960",
-               "checkpoint_every=1000")
+               "trajectories.hover=1", "reset_tilt=0", "ppo.lr=3e-3", "ppo.epochs=4",
+               f"total_frames={HOVER_ITERATIONS * 128 * 16}", "checkpoint_every=1000")
     tr = Trainer(vehicle, cfg, tmp_path / "hover")
     before = greedy_return(tr)
     state = tr.train()
     after = greedy_return(tr)
-    assert state.iteration == 20 and after > 1.1 * before, (before, after)
+    assert state.iteration == HOVER_ITERATIONS and after > HOVER_MARGIN * before, (before, after)
 
 
 def test_resume_matches_an_uninterrupted_run(vehicle, tmp_path):
