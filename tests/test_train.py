@@ -188,9 +188,9 @@ def test_short_run_learns_to_hover(vehicle, tmp_path):
 
     No CPU reproduces another's training trajectory (float rounding changes the actions sampled and
     all that follows), so the margin has to hold over seeds, as it must over CPUs. Measured with this
-    test's run at seed=0..7, torch threads 1, Intel Xeon AVX-512 (2026-12-15): after / before =
-    2.81, 3.22, 3.17, 1.35, 2.81, 2.05, 3.98, 2.87 (before 462 .. 662, after 649 .. 1980): the margin
-    1.2 is 11 % below the smallest. Threads 2 changes the trajectory as a seed does (seed 0 at 20
+    test's run at seed=0..9, torch threads 1, Intel Xeon AVX-512 (2026-12-15): after / before =
+    2.81, 3.22, 3.17, 1.35, 2.81, 2.05, 3.98, 2.87, 2.12, 1.94 (before 462 .. 662, after 649 .. 1980):
+    the margin 1.2 is 11 % below the smallest. Threads 2 changes the trajectory as a seed does (seed 0 at 20
     iterations: 668.0 with 1 thread, 705.7 with 2). The 20-iteration run this test had before gave
     1.01 .. 1.28 x over seeds 0..9 (seed 0: 662.5 -> 668.0, the failure that started issue 11).
     """
