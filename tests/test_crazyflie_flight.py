@@ -89,8 +89,12 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
                               preexec_fn=try_realtime)
     try:
         assert "sim-server: simulated Crazyflie" in server.stdout.readline()
+        # a stale-state limit of 10 periods, as the PX4 flights have: this flight is about the radio path and
+        # its tracking; the stop on a stale state (default 3 periods) is the outage test's. Two other
+        # SCHED_FIFO flights on the 2 cores once held the state back 3.2 periods here.
         udp = _sfdeploy("fly", "--traj", "figure8", "--laps", "1", "--link", f"udp://127.0.0.1:{port}", "--json",
-                        "--no-plot", "-o", str(tmp_path), "--name", "udp", realtime=True, env=env)
+                        "--no-plot", "--stale-periods", "10", "-o", str(tmp_path), "--name", "udp", realtime=True,
+                        env=env)
     finally:
         server.send_signal(signal.SIGINT)
         out, _ = server.communicate(timeout=10)
