@@ -10,10 +10,12 @@ what the readers accept, since that is where a value the reader let through woul
 
 from __future__ import annotations
 
+import atexit
 import copy
 import json
 import math
 import resource
+import shutil
 import struct
 import tempfile
 import zlib
@@ -43,6 +45,7 @@ from sfdeploy.vehicle import load_vehicle
 FUZZ = settings(max_examples=60, deadline=10_000, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 WORK = Path(tempfile.mkdtemp(prefix="sfdeploy-fuzz-"))
+atexit.register(shutil.rmtree, WORK, ignore_errors=True)
 SIMPLEFLIGHT = load_vehicle(DEFAULT_VEHICLE)
 LOG_COLUMNS = REQUIRED_COLUMNS + ("m1", "m2", "m3", "m4", "rpm1", "rpm2", "rpm3", "rpm4", "vbat", "az")
 
@@ -316,13 +319,19 @@ def released_checkpoint():
 
 # -- a PX4 bundle's px4_thrust.yaml ---------------------------------------------------------------------------
 
-@FUZZ
-@given(data=st.data())
-def test_px4_thrust_file(data):
-    from sfdeploy.px4.bundle import load_bundle_thrust
+@pytest.fixture(scope="module")
+def air_thrust() -> dict:
     from sfdeploy.px4.thrust import px4_thrust_for
 
-    good = px4_thrust_for(load_vehicle(DEFAULT_VEHICLE.parent / "air.yaml")).to_dict()
+    return px4_thrust_for(load_vehicle(DEFAULT_VEHICLE.parent / "air.yaml")).to_dict()
+
+
+@FUZZ
+@given(data=st.data())
+def test_px4_thrust_file(air_thrust, data):
+    from sfdeploy.px4.bundle import load_bundle_thrust
+
+    good = air_thrust
     leaves = [p for p in _leaves(good) if p]
     doc = good
     for _ in range(data.draw(st.integers(1, 3))):
