@@ -13,6 +13,7 @@ state) with one RK4 step and shifts its action history. The second table is at e
 sfdeploy with physics_substeps=4 (four evaluations of the dynamics per step, as RK4 makes).
 
     python bench/sim_throughput.py [--threads 1] [--batches 1,1024,4096,16384] [--repeats 15] [--no-compile] [--write]
+        [--section "## Simulator throughput, busy machine"]
 """
 
 from __future__ import annotations
@@ -149,6 +150,7 @@ def main() -> None:
     ap.add_argument("--window", type=float, default=0.1, help="seconds per timed window")
     ap.add_argument("--no-compile", action="store_true", help="leave out compile=True")
     ap.add_argument("--write", action="store_true", help="write the table into docs/benchmarks.md")
+    ap.add_argument("--section", default=SECTION, help=f"the section of docs/benchmarks.md to write (default {SECTION!r})")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     from sfdeploy.paths import DEFAULT_VEHICLE
@@ -186,13 +188,17 @@ def main() -> None:
         equal = head + ["| " + " | ".join(str(c) for c in r) + " |" for r in equal_rows]
         compile_note = ("" if not compile_s else "First `compile=True` step (tracing + inductor, once per "
                         "simulator): " + ", ".join(f"batch {b} {s:.0f} s" for b, s in compile_s.items()) + ". ")
+        l2f_note = "" if l2f_module(1024) is not None else (
+            " l2f is not installed here (`pip install l2f` builds it from source; it had not finished after an hour "
+            "on the busy machine): its columns are n/a.")
         body = "\n".join([
-            SECTION, "",
+            args.section, "",
             f"`python bench/sim_throughput.py --write`: {header}. Env-steps per second (and time per "
             f"`step`) of one 10 ms control period. Each row is timed in {args.repeats} rounds of one window of about "
             f"{args.window:g} s per contender; the row shows the round during which other processes took the least "
             f"CPU ('others', in cores, the most of the round's windows; 'busy' above {BUSY_CORES:g}: then all its "
-            "numbers are lower than on a quiet machine, the ratios less so since the contenders shared the round).",
+            "numbers are lower than on a quiet machine, the ratios less so since the contenders shared the round)."
+            + l2f_note,
             "",
             *table, "",
             "At equal physics work: sfdeploy with `physics_substeps=4` (its dynamics evaluated four times per 10 ms "
@@ -208,7 +214,7 @@ def main() -> None:
             "into one fused loop over the batch; no dynamo guards run per step. Targets (issue 2): compiled at "
             "4096 >= 1.0x l2f, eager at 4096 >= 0.5x l2f, a batch-1 step < 100 us.",
         ])
-        print("wrote", write_section(SECTION, body))
+        print("wrote", write_section(args.section, body))
 
 
 if __name__ == "__main__":

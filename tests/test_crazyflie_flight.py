@@ -114,9 +114,15 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
 
 
 def test_flight_completes_with_5_percent_packet_loss(vehicle, policy, tmp_path, make_peer):
+    """Flying through 5 % loss: the stale-state limit is 10 periods, not the default 3. Independent 5 % loss
+    drops 3 states in a row about once in 6 such flights (1600 periods x 0.05^3 = 0.19; which packets go
+    depends on timing, so the peer's seed does not fix it), which the default limit rightly stops (it did,
+    at 4.0 periods, once in 6 runs here at load 13-20 and once in 2 on another CPU); at 10 periods that is
+    1600 x 0.05^10 = 2e-10. The stop on a stale state is the outage test's."""
     peer = make_peer(loss=0.05, seed=3)
+    safety = SafetyConfig(battery_range=vehicle.battery_range, stale_periods=10)
     try:
-        summary, link, _ = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache")
+        summary, link, _ = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache", safety=safety)
     finally:
         seen = peer.stop()
     busy = f"(peer real-time factor x{seen.realtime_factor:.2f})"

@@ -190,9 +190,10 @@ def test_short_run_learns_to_hover(vehicle, tmp_path):
     all that follows), so the margin has to hold over seeds, as it must over CPUs. Measured with this
     test's run at seed=0..9, torch threads 1, Intel Xeon AVX-512 (2026-12-15): after / before =
     2.81, 3.22, 3.17, 1.35, 2.81, 2.05, 3.98, 2.87, 2.12, 1.94 (before 462 .. 662, after 649 .. 1980):
-    the margin 1.2 is 11 % below the smallest. Threads 2 changes the trajectory as a seed does (seed 0 at 20
-    iterations: 668.0 with 1 thread, 705.7 with 2). The 20-iteration run this test had before gave
-    1.01 .. 1.28 x over seeds 0..9 (seed 0: 662.5 -> 668.0, the failure that started issue 11).
+    the margin 1.2 is 11 % below the smallest. Threads 2 changes the trajectory as a seed does: 2.83, 1.83,
+    2.38, 1.47, 1.68, 3.61, 3.92, 1.94, 1.82, 1.62 over the same seeds (20 runs in all: 1.35 .. 3.98).
+    The 20-iteration run this test had before gave 1.01 .. 1.28 x over seeds 0..9 (seed 0: 662.5 ->
+    668.0, the failure that started issue 11).
     """
     cfg = tiny("num_envs=128", "rollout_steps=16", "trajectories.polynomial=0", "trajectories.zigzag=0",
                "trajectories.hover=1", "reset_tilt=0", "ppo.lr=3e-3", "ppo.epochs=4",
