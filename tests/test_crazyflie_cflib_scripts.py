@@ -66,10 +66,20 @@ def peer(vehicle):
     p.stop()
 
 
-def _near(track: Track, point, tol: float, peer: PeerProcess) -> float:
+def _near(track: Track, point, tol: float, peer: PeerProcess, settle_s: float = 3.0) -> float:
+    """Distance (m) of the estimate from ``point`` once it has stayed within ``tol`` (m) for 0.1 s.
+
+    The script's sleeps are wall-clock time, the firmware's planner runs on the vehicle's time, and on a
+    busy host the simulated vehicle runs a little behind the wall clock: so the vehicle is given up to
+    ``settle_s`` more seconds of wall time to arrive, and must then hold the point."""
+    end = time.monotonic() + settle_s
+    held = 0
+    while held < 5 and time.monotonic() < end:
+        held = held + 1 if math.dist(track.position(), point) < tol else 0
+        time.sleep(0.02)
     off = math.dist(track.position(), point)
-    assert off < tol, (f"at {track.position()} instead of {point} (peer real-time factor "
-                       f"x{peer.report().realtime_factor:.2f}: below ~0.95 the host was too busy)")
+    assert held >= 5 and off < tol, (f"at {track.position()} instead of {point} (peer real-time factor "
+                                     f"x{peer.report().realtime_factor:.2f}: below ~0.95 the host was too busy)")
     return off
 
 
