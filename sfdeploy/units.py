@@ -67,6 +67,12 @@ def millivolts_to_volts(mv):
     return mv / 1000.0
 
 
+def milli_to_si(values):
+    """Integer milli-units of the Crazyflie's full-state setpoint (mm, mm/s, mm/s^2, mrad/s) to SI (m, m/s,
+    m/s^2, rad/s), element by element: a tuple in, a tuple out."""
+    return tuple(v / 1000.0 for v in values)
+
+
 def milliseconds_to_seconds(ms):
     """A time in ms (firmware log timestamps, some CSV files) to seconds."""
     return ms / 1000.0

@@ -23,7 +23,7 @@ from collections.abc import Callable
 
 from ..sim.firmware_setpoint import Mode, Setpoint
 from ..sim.high_level import ENOEXEC, HighLevelCommander
-from ..units import deg_to_rad
+from ..units import deg_to_rad, milli_to_si
 from .crtp import unpack_finite
 
 
@@ -85,10 +85,10 @@ def decode_generic(kind: int, payload: bytes) -> Setpoint:
                         attitude_rate=(0.0, 0.0, yaw_sign * _rad(yawrate)), source=name)
     if kind == 6:
         v = unpack_finite("<hhhhhhhhhIhhh", payload[:28])
-        rates = tuple(r / 1000.0 for r in v[10:13])
+        rates = milli_to_si(v[10:13])
         return Setpoint(mode_x=Mode.ABS, mode_y=Mode.ABS, mode_z=Mode.ABS, mode_quat=Mode.ABS,
-                        position=tuple(x / 1000.0 for x in v[0:3]), velocity=tuple(x / 1000.0 for x in v[3:6]),
-                        acceleration=tuple(x / 1000.0 for x in v[6:9]), quat=quat_decompress(v[9]),
+                        position=milli_to_si(v[0:3]), velocity=milli_to_si(v[3:6]),
+                        acceleration=milli_to_si(v[6:9]), quat=quat_decompress(v[9]),
                         attitude_rate=(rates[0], -rates[1], rates[2]), source=name)
     if kind == 7:
         x, y, z, yaw = unpack_finite("<ffff", payload[:16])
