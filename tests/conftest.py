@@ -10,14 +10,6 @@ from sfdeploy.paths import DEFAULT_POLICY, DEFAULT_VEHICLE, REFERENCE_DIR, SIMPL
 torch.set_num_threads(1)
 
 
-@pytest.fixture(autouse=True)
-def _denormals_back_on():
-    """A Trainer flushes denormals to zero for the whole process (faster CPU updates); the tests after it must
-    not inherit that (hypothesis refuses to generate floats under flush-to-zero)."""
-    yield
-    torch.set_flush_denormal(False)
-
-
 def pytest_collection_modifyitems(config, items):
     """Tests marked ``gpu`` run only where CUDA is available."""
     if torch.cuda.is_available():
