@@ -47,12 +47,21 @@ def _flatten(x, key: str, into: dict) -> None:
                 _flatten(v, f"{key}.{k}" if key else str(k), into)
     elif isinstance(x, list):
         for i, v in enumerate(x):
-            name = v.get("name") if isinstance(v, dict) and isinstance(v.get("name"), str) else str(i)
+            name = _item_name(v) or str(i)
             _flatten(v, f"{key}[{name}]", into)
     elif isinstance(x, bool) or x is None or isinstance(x, str):
         into[key] = x
     elif isinstance(x, (int, float)):
         into[key] = float(x)
+
+
+def _item_name(v) -> str | None:
+    """A list item's own name (a candidate's, a set of effects' joined names), so that order does not matter."""
+    if isinstance(v, dict) and isinstance(v.get("name"), str):
+        return v["name"]
+    if isinstance(v, dict) and isinstance(v.get("effects"), list):
+        return "+".join(sorted(map(str, v["effects"]))) or "none"
+    return None
 
 
 def measure() -> dict:
