@@ -113,7 +113,10 @@ def score_case(case: Case, traj: Trajectory, ro: Rollout) -> CaseResult:
 def evaluate(controller: Controller, vehicle: VehicleModel, cases: tuple[Case, ...] = BENCHMARK, *,
              calibration: VehicleModel | None = None, effects: dict | None = None, device: str = "cpu",
              seed: int = 0, progress: Callable[[str], None] | None = None) -> list[CaseResult]:
-    """Fly every case (all in one batch) and score it; ``progress(label)`` is called as each case's time is up."""
+    """Fly every case (all in one batch) and score it; ``progress(label)`` is called as each case's time is up.
+
+    A batch of ~15 vehicles runs fastest on one torch thread: callers run it inside
+    :func:`sfdeploy.threads.torch_threads` ``(1)`` (the CLI does)."""
     trajs = [make_trajectory(case.trajectory, case.speed, laps=case.laps, duration=case.duration,
                              batch_size=case.seeds if case.trajectory in ("zigzag", "polynomial") else 1, seed=seed)
              for case in cases]
@@ -125,13 +128,8 @@ def evaluate(controller: Controller, vehicle: VehicleModel, cases: tuple[Case, .
             if n == k + 1 and progress is not None:
                 progress(case.label)
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # a batch of ~15: more threads only add synchronisation (3-6x slower on 2 cores)
-    try:
-        ro = rollout(controller, vehicle, Stacked(trajs), calibration=calibration, effects=effects, device=device,
-                     seed=seed, period=period, on_step=on_step)
-    finally:
-        torch.set_num_threads(threads)
+    ro = rollout(controller, vehicle, Stacked(trajs), calibration=calibration, effects=effects, device=device,
+                 seed=seed, period=period, on_step=on_step)
     results, row = [], 0
     for case, traj, n in zip(cases, trajs, steps):
         rows = slice(row, row + traj.batch_size)

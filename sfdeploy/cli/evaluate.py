@@ -9,6 +9,7 @@ from rich.table import Table
 
 from ..control import GeometricController
 from ..evaluate import BENCHMARK, error_rows, evaluate
+from ..threads import torch_threads
 from .common import (add_controller_args, add_effects_arg, add_vehicle_arg, console, controller_from_args,
                      effects_from_args, print_json, vehicle_from_args)
 
@@ -36,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_baseline and args.controller != "baseline":
         rows.append(GeometricController(calibration))
     results = {}
-    with Progress(console=console, transient=True, disable=args.json) as progress:
+    with torch_threads(1), Progress(console=console, transient=True, disable=args.json) as progress:
         task = progress.add_task("eval", total=len(rows) * len(BENCHMARK))
         for ctrl in rows:
             def step(label: str, name=ctrl.name) -> None:

@@ -11,6 +11,7 @@ from rich.table import Table
 
 from ..errors import InputError
 from ..paths import DEFAULT_VEHICLE, resolve
+from ..threads import torch_threads
 from ..vehicle import save_vehicle
 from rich.console import Console
 
@@ -120,7 +121,7 @@ def run_check(args: argparse.Namespace) -> int:
     vehicle = vehicle_from_args(args.vehicle)
     path = _log_path(args.log)
     started = time.perf_counter()
-    with err_console.status("model check", spinner="dots") as status:
+    with torch_threads(1), err_console.status("model check", spinner="dots") as status:
         rep = model_check(path, vehicle, _options(args),
                           progress=None if args.json else (lambda what: status.update(f"fitting {what}")))
     elapsed = time.perf_counter() - started
@@ -317,13 +318,13 @@ def run_add(args: argparse.Namespace) -> int:
         raise InputError(f"-o {out}: a vehicle file is a .yaml file")
     options = _options(args)
     if args.best:
-        with err_console.status("searching the best set of effects", spinner="dots"):
+        with torch_threads(1), err_console.status("searching the best set of effects", spinner="dots"):
             found = model_check(path, vehicle, options)
         effects = found.selection.chosen.members
         if not effects and not found.k_f_mismatch:
             raise InputError(f"model add --best: nothing to add to {vehicle.name} from {path.name} "
                              "(no effect is significant and k_f is consistent)")
-    with err_console.status(f"fitting {' + '.join(effects) or 'k_f'}", spinner="dots"):
+    with torch_threads(1), err_console.status(f"fitting {' + '.join(effects) or 'k_f'}", spinner="dots"):
         res = add_effects(path, vehicle, effects, options, joint=args.joint, source=str(args.log))
     new = res.vehicle.with_changes(name=out.stem)
     header = (f"{out.stem}: {vehicle.name} + {res.label} fitted by `sfdeploy model add` on {path.name}\n"

@@ -10,12 +10,10 @@ jointly with k_f as a nuisance, and searches the best set of effects (:mod:`.sel
 from __future__ import annotations
 
 from collections.abc import Callable
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from ..logs import FlightLog, read_any_log
 from ..sim.effects import validate_effects
@@ -162,26 +160,10 @@ def one_step_table(replay: Replay, residual: np.ndarray, measured: np.ndarray) -
     return out
 
 
-@contextmanager
-def single_thread():
-    """Run torch on one thread: the model check's tensors (a few 10k samples) are too small for
-    intra-op threads, which on a busy machine cost ten times the work they share."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 def model_check(log: str | Path | FlightLog | Measured, vehicle: VehicleModel, options: Options = Options(),
                 progress: Callable[[str], None] | None = None) -> CheckReport:
-    """Run the whole check of ``log`` against ``vehicle``."""
-    with single_thread():
-        return _model_check(log, vehicle, options, progress)
-
-
-def _model_check(log, vehicle: VehicleModel, options: Options, progress) -> CheckReport:
+    """Run the whole check of ``log`` against ``vehicle`` (fastest on one torch thread: the CLI runs it inside
+    :func:`sfdeploy.threads.torch_threads` ``(1)``)."""
     ctx = prepare(log, vehicle, options)
     replay, problem, split = ctx.replay, ctx.problem, ctx.split
     base = problem.predict([])

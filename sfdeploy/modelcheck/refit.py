@@ -21,7 +21,7 @@ from ..errors import InputError
 from ..sim.effects import EFFECTS, validate_effects
 from ..vehicle import VehicleModel
 from .candidates import CANDIDATES, K_F, FitResult, Term, fit_spec, fit_terms, group_rms, k_f_term, start_values
-from .check import Context, Options, prepare, single_thread
+from .check import Context, Options, prepare
 from .replay import GROUPS, OpenLoop, open_loop
 
 PARSIMONY = 0.01
@@ -102,13 +102,9 @@ def add_effects(log, vehicle: VehicleModel, effects: tuple[str, ...] | list[str]
 
     joint: ``auto`` (choose by held-out error), ``none`` (the effects alone) or ``all`` (jointly with
     k_f and the effects already in the file). No effects: k_f alone is refitted.
+    Fastest on one torch thread (the CLI runs it inside :func:`sfdeploy.threads.torch_threads` ``(1)``).
     """
-    with single_thread():
-        return _add_effects(log, vehicle, tuple(effects), options, joint, source)
-
-
-def _add_effects(log, vehicle: VehicleModel, effects: tuple[str, ...], options: Options, joint: str,
-                 source: str | None) -> AddResult:
+    effects = tuple(effects)
     for effect in effects:
         if effect not in CANDIDATES:
             raise InputError(f"effect {effect!r}: not one the model check can fit "

@@ -29,6 +29,7 @@ from ..evaluate import BENCHMARK, CaseResult, evaluate
 from ..policy import ActionScaling, Actor, Critic, PolicyMetadata, export_bundle
 from ..policy.export import CKPT_NAME, LoadedPolicy
 from ..policy.safe_load import safe_torch_load
+from ..threads import torch_threads
 from ..vehicle import VehicleModel
 from .config import TrainConfig, config_from_dict
 from .distributed import Ranks, rank_seed
@@ -255,7 +256,9 @@ class Trainer:
     def evaluate(self, cases=BENCHMARK, progress: Callable[[str], None] | None = None) -> list[CaseResult]:
         """Benchmark cases flown in the simulator on the training vehicle (no effects beyond its own)."""
         try:
-            return evaluate(self.controller(), self.vehicle, tuple(cases), device=str(self.device), progress=progress)
+            with torch_threads(1):  # a batch of ~15: more threads only add synchronisation
+                return evaluate(self.controller(), self.vehicle, tuple(cases), device=str(self.device),
+                                progress=progress)
         finally:
             self.actor.train()
 
