@@ -24,7 +24,7 @@ from sfdeploy.flight.outcome import flight_outcome
 from sfdeploy.metrics import TrialMetrics
 from sfdeploy.paths import CALIBRATION_DIR
 from sfdeploy.px4.link import Px4Link, Px4LinkOptions
-from sfdeploy.px4.mavlink_io import mavlink, mavutil
+from sfdeploy.px4.mavlink_io import mavlink, open_connection
 from sfdeploy.px4.sim_peer import Px4SimPeer
 from sfdeploy.vehicle import load_vehicle
 
@@ -80,7 +80,7 @@ def px4_peer():
 def test_a_px4_armed_by_someone_else_is_refused(px4_peer, tmp_path, capsys):
     p, port, _ = px4_peer
     p.start()
-    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    gcs = open_connection(f"udpin:127.0.0.1:{port}", 255, 190)
     try:
         assert gcs.wait_heartbeat(timeout=5) is not None
         gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)

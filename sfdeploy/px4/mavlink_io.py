@@ -1,7 +1,10 @@
 """MAVLink plumbing shared by the PX4 link and the simulated PX4: connections, ids, modes, one I/O thread.
 
-pymavlink picks the wire version when ``mavutil`` is first imported (reference/PX4.md): this module
-sets ``MAVLINK20=1`` before importing it, and every MAVLink user in sfdeploy imports mavutil from here.
+Every connection speaks MAVLink 2 with the common dialect (:func:`open_connection`), set on that connection
+alone: pymavlink otherwise picks the wire version for the whole process from the ``MAVLINK20`` environment
+variable when ``mavutil`` is first imported (reference/PX4.md), and sfdeploy sets no environment. The message
+definitions and constants (``mavlink``) are pymavlink's MAVLink 2 common dialect; every MAVLink user in
+sfdeploy imports them from here.
 Connection objects are not thread-safe, so each connection is owned by one :class:`MavlinkWorker`
 thread: it alone reads and writes the socket; other threads hand it work with :meth:`MavlinkWorker.call`
 (which wakes it at once through a pipe), so nothing outside it ever waits on the network.
@@ -26,13 +29,11 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 
-os.environ.setdefault("MAVLINK20", "1")
-os.environ.setdefault("MAVLINK_DIALECT", "common")
-from pymavlink import mavutil  # noqa: E402  (after the environment is set)
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
 
-from ..errors import InputError, LinkError  # noqa: E402
+from ..errors import InputError, LinkError
 
-mavlink = mavutil.mavlink
 log = logging.getLogger("sfdeploy.px4")
 
 # ids (reference/PX4.md): PX4 is system 1 component 1 and ignores commands carrying its own ids, so the
@@ -72,16 +73,25 @@ def result_name(result: int) -> str:
 
 def open_connection(uri: str, source_system: int, source_component: int) -> mavutil.mavfile:
     """A pymavlink connection (``udpin:HOST:PORT`` listens, ``udpout:HOST:PORT`` sends first); LinkError on failure."""
-    if mavlink.WIRE_PROTOCOL_VERSION != "2.0":
-        raise LinkError("pymavlink was imported before MAVLINK20=1 was set; import sfdeploy.px4 first")
     if not uri.startswith(("udpin:", "udpout:", "tcp:", "tcpin:")) or uri.count(":") != 2:
         raise LinkError(f"MAVLink address {uri!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT "
                         "or tcpin:HOST:PORT")
     try:
-        return mavutil.mavlink_connection(uri, source_system=source_system, source_component=source_component,
+        conn = mavutil.mavlink_connection(uri, source_system=source_system, source_component=source_component,
                                           autoreconnect=False)
     except (OSError, ValueError) as e:
         raise LinkError(f"MAVLink address {uri!r}: {e}") from None
+    _speak_mavlink2(conn)
+    return conn
+
+
+def _speak_mavlink2(conn: mavutil.mavfile) -> None:
+    """Give ``conn`` its own MAVLink 2 (common dialect) encoder and parser, and keep it from switching wire
+    version: pymavlink's own switch, on the first MAVLink 2 packet, would set MAVLINK20 for the whole process."""
+    conn.mav = mavlink.MAVLink(conn, srcSystem=conn.source_system, srcComponent=conn.source_component)
+    conn.mav.robust_parsing = conn.robust_parsing
+    conn.WIRE_PROTOCOL_VERSION = mavlink.WIRE_PROTOCOL_VERSION
+    conn.first_byte = False
 
 
 def signing_key(passphrase: str) -> bytes:
