@@ -22,9 +22,9 @@ import torch
 from .control.base import Controller
 from .metrics import Summary, TrialMetrics, summarize, trial_metrics
 from .sim import Simulator
+from .sim.stepping import Stepper, closed_loop
 from .trajectories import Stacked, Trajectory, make_trajectory
 from .vehicle import VehicleModel
-from .vehicle.commands import collective_thrust_to_command
 
 
 @dataclass(frozen=True)
@@ -64,23 +64,18 @@ def rollout(controller: Controller, vehicle: VehicleModel, traj: Trajectory, *, 
             rate_hz: float | None = None, on_step: Callable[[int], None] | None = None) -> Rollout:
     """Fly ``traj`` (batch B) from a hover at its start; non-finite commands count as a crash (NaN position
     from the next step on). ``on_step(k)`` is called after step k."""
-    calibration = calibration or vehicle
     B = traj.batch_size
     sim = Simulator(vehicle, B, device=device, effects=effects, seed=seed, dt=period, rate_hz=rate_hz)
     sim.reset(p=traj.start().to(device))
-    controller.reset(B)
     n = int(round(traj.duration / period))
     ts = torch.arange(n, dtype=torch.float64) * period
     ref = traj.position(ts.expand(B, n))
     pos = torch.empty(B, n, 3)
     died = torch.full((B,), n, dtype=torch.long)  # first step with a non-finite command
-    for k in range(n):
-        state = sim.observe()
-        pos[:, k] = state.p
-        cmd = controller.act(state, traj, ts[k].expand(B).to(device))
-        died = torch.where(cmd.is_finite().cpu() | (died < k), died, k)
-        thrust = collective_thrust_to_command(torch.nan_to_num(cmd.thrust), calibration, sim.state.vbat)
-        sim.step(thrust, torch.nan_to_num(cmd.rates))
+    for step in closed_loop(Stepper(sim, calibration), controller, traj, n, clock=lambda k: ts[k].expand(B).to(device)):
+        k = step.k
+        pos[:, k] = step.estimate.p
+        died = torch.where(step.command.is_finite().cpu() | (died < k), died, k)
         if on_step is not None:
             on_step(k)
     pos[torch.arange(n) > died.unsqueeze(-1)] = torch.nan

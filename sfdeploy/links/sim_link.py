@@ -12,10 +12,10 @@ import time
 import torch
 
 from ..sim import Simulator
+from ..sim.stepping import Stepper
 from ..types import CTBR
 from ..units import rad_s_to_rpm
 from ..vehicle import VehicleModel
-from ..vehicle.commands import collective_thrust_to_command
 from .base import Link, StateSample
 
 
@@ -31,6 +31,7 @@ class SimLink(Link):
         self.vehicle = vehicle
         self.calibration = calibration or vehicle
         self.sim = Simulator(vehicle, 1, effects=effects, seed=seed, **sim_kwargs)
+        self.stepper = Stepper(self.sim, self.calibration)
         self.starts_on_ground = on_ground
         self._start = start
         self.commands_sent = 0
@@ -51,12 +52,11 @@ class SimLink(Link):
         return StateSample(state=s, t_host=time.time(), t_vehicle=float(self.sim.t[0]), extras=extras)
 
     def send(self, cmd: CTBR) -> None:
-        thrust = collective_thrust_to_command(cmd.thrust, self.calibration, self.sim.state.vbat)
-        self.sim.step(thrust, cmd.rates)
+        self.stepper.step(cmd)
         self.commands_sent += 1
 
     def stop_motors(self) -> None:
-        self.sim.step(torch.zeros(1), torch.zeros(1, 3))
+        self.stepper.step_motors_off()
 
     def close(self) -> None:
         """Nothing to release."""

@@ -34,13 +34,13 @@ from ..errors import InputError
 from ..frames import quat_integrate
 from ..logs.flight_log import OPTIONAL_COLUMNS, REQUIRED_COLUMNS, FlightLog, FlightLogWriter
 from ..sim import Simulator
+from ..sim.stepping import Stepper, closed_loop
 from ..trajectories import TRAJECTORIES, Trajectory, make_trajectory
 from ..trajectories.base import PiecewisePolynomial
 from ..trajectories.library import quintic_coeffs
 from ..types import State
 from ..units import rad_s_to_rpm
 from ..vehicle import VehicleModel
-from ..vehicle.commands import collective_thrust_to_command
 
 EXCITATION = {
     # name: (xy half-extent m, z range m, segment duration range s)
@@ -185,7 +185,6 @@ def simulate_logs(vehicle: VehicleModel, effects: dict, traj: Trajectory, second
     traj = TabulatedTrajectory(traj, seconds + 1.0)
     sim = Simulator(vehicle, B, dtype=torch.float64, dt=dt, rate_hz=1.0 / dt, effects=effects, seed=seed)
     sim.reset(p=traj.start().double())
-    controller.reset(B)
     gen = torch.Generator().manual_seed(seed + 7919)
     n = int(round(seconds / dt))
     shift = sim.delay_steps  # the logger sees motor commands ``shift`` samples before the motors do
@@ -198,19 +197,14 @@ def simulate_logs(vehicle: VehicleModel, effects: dict, traj: Trajectory, second
     rec = {k: torch.empty(rows, B, d, dtype=torch.float64) for k, d in
            (("t", 1), ("p", 3), ("v", 3), ("q", 4), ("w", 3), ("rotor", 4), ("vbat", 1), ("motors", 4), ("acc", 3),
             ("cmd", 4))}
-    cmd_thrust = torch.zeros(B, dtype=torch.float64)
-    cmd = None
-    for k in range(rows):
-        if k % per_control == 0:
-            # controllers run in float32 as on the vehicle; the simulation keeps float64 for clean logs
-            est = _noisy_estimate(sim.state.clone(), noise, randn).map(lambda x: x.float())
-            cmd = controller.act(est, traj, sim.t.float())
-            cmd_thrust = collective_thrust_to_command(torch.nan_to_num(cmd.thrust).double(), vehicle, sim.state.vbat)
-        sim.step(cmd_thrust, torch.nan_to_num(cmd.rates).double())
-        s = sim.state
+    # controllers run in float32 as on the vehicle; the simulation keeps float64 for clean logs
+    loop = closed_loop(Stepper(sim), controller, traj, rows, hold=per_control, clock=lambda k: sim.t.float(),
+                       estimate=lambda: _noisy_estimate(sim.state.clone(), noise, randn).map(lambda x: x.float()))
+    for step in loop:
+        k, s = step.k, step.state
         for key, value in (("t", sim.t.unsqueeze(-1)), ("p", s.p), ("v", s.v), ("q", s.q), ("w", s.w),
                            ("rotor", s.rotor_speed), ("vbat", s.vbat.unsqueeze(-1)), ("motors", sim.motor_command),
-                           ("acc", sim.specific_force), ("cmd", cmd.as_tensor())):
+                           ("acc", sim.specific_force), ("cmd", step.command.as_tensor())):
             rec[key][k] = value
         if progress is not None and (k % 100 == 0 or k == rows - 1):
             progress(k + 1, rows)

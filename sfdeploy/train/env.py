@@ -10,7 +10,7 @@ episode_length steps (truncated: the learner bootstraps from the final state).
 
 The action (B, 4) in [-1, 1] becomes CTBR through the policy's
 :class:`~sfdeploy.policy.ActionScaling` and then the firmware command through
-:func:`~sfdeploy.vehicle.commands.collective_thrust_to_command` with the
+:class:`~sfdeploy.sim.stepping.Stepper` (the one stepping core) with the
 NOMINAL vehicle model, as in flight; the simulator may fly different
 (randomised) parameters, so DR of k_f is a real model mismatch.
 
@@ -33,10 +33,10 @@ from ..frames import quat_from_euler, quat_to_rotmat
 from ..policy import ActionScaling, ObservationSpec
 from ..policy.observation import build_observation
 from ..sim import Simulator
+from ..sim.stepping import Stepper
 from ..trajectories import make_trajectory
 from ..types import CTBR, State
 from ..vehicle import VehicleModel
-from ..vehicle.commands import collective_thrust_to_command
 from .config import TrainConfig
 from .rewards import total_reward
 
@@ -90,6 +90,7 @@ class TrainEnv:
         self.B = cfg.num_envs
         self.sim = Simulator(vehicle, self.B, device=self.device, dt=cfg.dt, rate_hz=cfg.rate_hz or None,
                              effects={**vehicle.effects, **cfg.effects}, seed=cfg.seed, compile=compile_sim)
+        self.stepper = Stepper(self.sim, vehicle)  # commands through the nominal model, whatever the DR flies
         self.scaling = scaling or action_scaling_for(vehicle)
         self.spec = observation_spec_for(cfg)
         self.stride = round(self.spec.future_spacing / cfg.dt)
@@ -206,9 +207,7 @@ class TrainEnv:
 
     def step(self, action: torch.Tensor) -> StepResult:
         """Apply actions (B, 4) in [-1, 1] for one control period; resets finished envs."""
-        cmd = self.scaling.to_ctbr(action)
-        thrust = collective_thrust_to_command(cmd.thrust, self.vehicle, self.sim.state.vbat)
-        state = self.sim.step(thrust, cmd.rates)
+        state = self.stepper.step(self.scaling.to_ctbr(action))
         self.steps += 1
         ref = self.reference()
         reward = self._reward(state, ref, action)
