@@ -35,7 +35,7 @@ def display(path: str | Path) -> str:
     """A path as people should read it: relative to the current directory or the repository root when
     inside one of them, ``../shared/...`` for the reference data beside the repository, else absolute."""
     p = Path(path).resolve()
-    for base, prefix in ((Path.cwd(), ""), (REPO_ROOT, ""), (_SHARED_REFERENCE.parent, "../shared/")):
+    for base, prefix in ((Path.cwd(), ""), (REPO_ROOT, ""), (_SHARED_REFERENCE.parent.resolve(), "../shared/")):
         try:
             return prefix + str(p.relative_to(base))
         except ValueError:
