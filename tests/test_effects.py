@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from sfdeploy.errors import InputError
-from sfdeploy.sim import Simulator, parse_effects_spec
+from sfdeploy.effects import parse_effects_spec
+from sfdeploy.sim import Simulator
 from sfdeploy.units import GRAVITY
 
 

@@ -17,7 +17,7 @@ from sfdeploy.modelcheck.candidates import fit_spec, recovery_error
 from sfdeploy.modelcheck.check import Options, model_check
 from sfdeploy.modelcheck.refit import add_effects
 from sfdeploy.modelcheck.synth import HIDDEN_EFFECT_EXAMPLES, make_synth_trajectory, simulate_logs, write_log
-from sfdeploy.sim.effects import make_effect
+from sfdeploy.effects import make_effect
 from sfdeploy.vehicle import load_vehicle
 
 RATE, SECONDS = 200.0, 12.0

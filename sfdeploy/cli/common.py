@@ -9,9 +9,9 @@ import sys
 
 from rich.console import Console
 
+from ..effects import EFFECTS, parse_effects_spec
 from ..errors import InputError
 from ..paths import DEFAULT_POLICY, DEFAULT_VEHICLE, resolve
-from ..sim.effects import parse_effects_spec
 from ..vehicle import VehicleModel, load_vehicle
 
 console = Console(stderr=False, highlight=False)
@@ -43,7 +43,8 @@ def add_trust_arg(p: argparse.ArgumentParser) -> None:
 
 def add_effects_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--effects", default="", metavar="SPEC",
-                   help="physical effects to switch on, e.g. rotor_drag:k_d=2e-6,ground_effect")
+                   help=f"physical effects to switch on, e.g. rotor_drag:k_d=2e-6,ground_effect "
+                        f"(effects: {', '.join(EFFECTS)})")
 
 
 def vehicle_from_args(path: str) -> VehicleModel:

@@ -202,7 +202,7 @@ def _print_k_f(rep, vehicle) -> None:
 def _print_set(rep, tf: float, finding: int) -> None:
     from ..modelcheck.candidates import K_F_LABEL
     from ..modelcheck.replay import GROUPS
-    from ..sim.effects import EFFECTS
+    from ..effects import EFFECTS
 
     sel = rep.selection
     chosen = sel.chosen

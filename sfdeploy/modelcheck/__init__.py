@@ -7,6 +7,7 @@ set of effects), :mod:`.check` (the whole check), :mod:`.refit` (``model add``),
 (``simulate-log``), :mod:`.plots`.
 """
 
-CANDIDATES = ("rotor_drag", "induced_inflow", "ground_effect", "battery_sag", "motor_asymmetry", "latency",
-              "thrust_linear_term", "com_offset", "constant_force", "linear_drag")
-"""Effects (of :mod:`sfdeploy.sim.effects`) the model check tries, in this order."""
+from ..effects import EFFECTS
+
+CANDIDATES = tuple(name for name, cls in EFFECTS.items() if cls.candidate)
+"""Effects (of :mod:`sfdeploy.effects`) the model check tries, in this order: those with a fit specification."""

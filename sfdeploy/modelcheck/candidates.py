@@ -1,6 +1,6 @@
 """Candidate missing effects: fit each to the residual on the first part of a log, score it on the rest.
 
-The candidates are the simulator's named effects (:data:`sfdeploy.sim.effects.EFFECTS`),
+The candidates are the effects with a fit specification (:data:`sfdeploy.effects.EFFECTS`),
 evaluated by the same classes through :class:`~sfdeploy.modelcheck.replay.Replay`, so a
 fitted term means exactly what it means in the simulator. Each :class:`FitSpec` says which
 parameters are free and how they are scaled; all fits are bounded nonlinear least squares
@@ -26,13 +26,13 @@ candidates: :mod:`.selection`.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import optimize, special
 
+from ..effects import EFFECTS, FitSpec, FitVehicle, VehicleScale, validate_effects
 from ..errors import InputError
-from ..sim.effects import EFFECTS, VehicleScale, validate_effects
 from ..vehicle import VehicleModel
 from . import CANDIDATES
 from .identifiability import identifiability
@@ -47,133 +47,19 @@ K_F_LABEL = "k_f scale"
 """Its reported value: the factor on the file's k_f."""
 
 
-@dataclass(frozen=True)
-class FitSpec:
-    """How one term is fitted: ``encode`` maps its parameter dict to free variables u (order one),
-    ``decode`` maps u back (keeping the fixed parameters); ``labels``/``units`` name the reported
-    values that ``report`` computes from the parameter dict."""
-
-    name: str
-    labels: tuple[str, ...]
-    units: tuple[str, ...]
-    encode: Callable[[dict], np.ndarray]
-    decode: Callable[[np.ndarray, dict], dict]
-    report: Callable[[dict], np.ndarray]
-    lower: np.ndarray
-    upper: np.ndarray
-    neutral: dict  # parameters under which the term has no effect
-    start_grid: tuple[np.ndarray, ...] = ()  # extra start points (nonlinear terms)
-    needs_motors: bool = False
-    channels: tuple[int, ...] | None = None  # fit on these channels only (default: those it changes)
-
-    @property
-    def size(self) -> int:
-        return len(self.lower)
-
-
-def _keyed(name: str, keys: tuple[tuple[str, int | None], ...], scales: tuple[float, ...],
-           fixed: dict | None = None, neutral: dict | None = None, grid: tuple[np.ndarray, ...] = (),
-           needs_motors: bool = False) -> FitSpec:
-    """A spec whose free variables are parameters (or vector elements) divided by a scale."""
-    params = EFFECTS[name].params
-    scales_a = np.asarray(scales, dtype=float)
-    defaults = {k: (list(p.default) if p.size > 1 else p.default) for k, p in params.items()}
-    base = {**defaults, **(fixed or {})}
-
-    def get(values: dict, key: str, idx: int | None) -> float:
-        v = values.get(key, base[key])
-        return float(v if idx is None else v[idx])
-
-    def encode(values: dict) -> np.ndarray:
-        return np.array([get(values, k, i) for k, i in keys]) / scales_a
-
-    def decode(u: np.ndarray, values: dict) -> dict:
-        merged = {**base, **values, **(fixed or {})}  # fixed parameters stay fixed
-        out = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in merged.items()}
-        for (k, i), x in zip(keys, np.asarray(u) * scales_a):
-            if i is None:
-                out[k] = float(x)
-            else:
-                out[k][i] = float(x)
-        return out
-
-    lower = np.array([params[k].lo for k, _ in keys]) / scales_a
-    upper = np.array([params[k].hi for k, _ in keys]) / scales_a
-    labels = tuple(k if i is None else f"{k}[{i}]" for k, i in keys)
-    units = tuple(params[k].unit for k, _ in keys)
-    return FitSpec(name, labels, units, encode, decode, lambda values: encode(values) * scales_a, lower, upper,
-                   {**base, **(neutral or {})}, tuple(np.asarray(g) / scales_a for g in grid), needs_motors)
-
-
-def _asymmetry_spec(rotor_directions: tuple[int, ...]) -> FitSpec:
-    """motor_asymmetry: per-motor thrust factors 1 + B u, B spanning the patterns that leave a trace and
-    are not the thrust coefficient.
-
-    Scaling thrust along the spin-direction pattern changes neither the collective thrust nor the
-    roll/pitch torque of an X or + frame, and the yaw moment comes from k_m omega^2 (unscaled),
-    so that pattern is not identifiable and is held at zero. Scaling every motor alike is a change
-    of k_f, which every fit refits as a nuisance: the factors average 1.
-    """
-    d = np.asarray(rotor_directions, dtype=float)
-    n = len(d)
-    held = np.stack((d / np.linalg.norm(d), np.full(n, 1.0 / np.sqrt(n))), axis=-1)
-    basis = np.linalg.svd(np.eye(n) - held @ held.T)[0][:, :n - 2]  # orthonormal complement of both
-    scale = 0.05
-
-    def encode(values: dict) -> np.ndarray:
-        return basis.T @ (np.asarray(values.get("scale", (1.0,) * 4), dtype=float) - 1.0) / scale
-
-    def decode(u: np.ndarray, values: dict) -> dict:
-        s = np.clip(1.0 + basis @ (np.asarray(u) * scale), 0.5, 1.5)
-        return {**values, "scale": [float(x) for x in s]}
-
-    return FitSpec("motor_asymmetry", tuple(f"scale[{i}]" for i in range(n)), ("",) * n, encode, decode,
-                   lambda v: np.asarray(v["scale"], dtype=float), np.full(n - 2, -10.0), np.full(n - 2, 10.0),
-                   {"scale": [1.0] * n})
-
-
-def _radius_bounded(spec: FitSpec, arm_length: float) -> FitSpec:
-    """ground_effect: a rotor is no larger than its arm (else a far-away "ground" fits a thrust scale)."""
-    return replace(spec, upper=np.minimum(spec.upper, arm_length / 0.01),
-                   start_grid=tuple(np.minimum(g, arm_length / 0.01) for g in spec.start_grid))
-
-
 def fit_spec(name: str, vehicle: VehicleModel | None = None) -> FitSpec:
-    """The fit specification of a candidate effect (or of ``k_f``) for ``vehicle`` (its rotor spin
-    directions, arm length and nominal battery voltage; default a Crazyflie-like X frame)."""
-    rotor_directions = vehicle.rotor_directions if vehicle else (-1, 1, -1, 1)
-    arm_length = vehicle.arm_length if vehicle else 1.0
-    battery_nominal = vehicle.battery_nominal if vehicle else 4.0
+    """The fit specification of a candidate effect (its :meth:`~sfdeploy.effects.Effect.fit_spec`) or of
+    ``k_f`` for ``vehicle`` (its rotor spin directions, arm length and nominal battery voltage; default a
+    Crazyflie-like X frame)."""
     if name == K_F:
         return FitSpec(K_F, (K_F_LABEL,), ("",), lambda v: np.array([(v.get("scale", 1.0) - 1.0) / 0.01]),
                        lambda u, v: {"scale": 1.0 + 0.01 * float(u[0])}, lambda v: np.array([v["scale"]]),
                        np.array([-50.0]), np.array([100.0]), {"scale": 1.0}, channels=(2,))
-    specs = {
-        "rotor_drag": lambda: _keyed(name, (("k_d", None),), (1e-6,), neutral={"k_d": 0.0}),
-        "induced_inflow": lambda: _keyed(name, (("k_z", None),), (1e-6,), neutral={"k_z": 0.0}),
-        "ground_effect": lambda: _radius_bounded(_keyed(name, (("rotor_radius", None),), (0.01,),
-                                                        fixed={"ground_z": 0.0}, neutral={"rotor_radius": 1e-3},
-                                                        grid=(np.array([0.01]), np.array([0.03]))), arm_length),
-        # the thrust map holds at the vehicle's nominal voltage: a free v_nominal would only trade
-        # against k_f ((v/v_nominal)^exponent k_f), so the voltage's variation alone fits the exponent
-        "battery_sag": lambda: _keyed(name, (("exponent", None),), (1.0,), fixed={"v_nominal": battery_nominal},
-                                      neutral={"exponent": 0.0}),
-        "motor_asymmetry": lambda: _asymmetry_spec(rotor_directions),
-        "latency": lambda: _keyed(name, (("delay", None),), (0.01,), neutral={"delay": 0.0},
-                                  grid=tuple(np.array([d]) for d in (0.01, 0.02, 0.04, 0.06, 0.1)),
-                                  needs_motors=True),
-        "thrust_linear_term": lambda: _keyed(name, (("k_lin", None),), (1e-6,), neutral={"k_lin": 0.0}),
-        "com_offset": lambda: _keyed(name, (("offset", 0), ("offset", 1)), (1e-3, 1e-3),
-                                     neutral={"offset": [0.0, 0.0, 0.0]}),
-        "constant_force": lambda: _keyed(name, (("force", 0), ("force", 1), ("force", 2)), (1e-3,) * 3,
-                                         neutral={"force": [0.0, 0.0, 0.0]}),
-        "linear_drag": lambda: _keyed(name, (("c_xy", None), ("c_z", None)), (1e-2, 1e-2),
-                                      neutral={"c_xy": 0.0, "c_z": 0.0}),
-    }
-    if name not in specs:
+    spec = EFFECTS[name].fit_spec(FitVehicle.of(vehicle)) if name in EFFECTS else None
+    if spec is None:
         raise InputError(f"effect {name!r}: not a candidate of the model check "
                          f"(candidates: {', '.join(CANDIDATES)}, or {K_F})")
-    return specs[name]()
+    return spec
 
 
 def recovery_error(spec: FitSpec, fitted: dict, true: dict) -> float:
@@ -185,10 +71,7 @@ def recovery_error(spec: FitSpec, fitted: dict, true: dict) -> float:
     size relative to the whole true vector. The result is the worst of these.
     """
     uf, ut = spec.encode(fitted), spec.encode(true)
-    if spec.name == "motor_asymmetry":  # encode measures scale - 1
-        names = ["scale"] * len(uf)
-    else:
-        names = [label.split("[")[0] for label in spec.labels]
+    names = spec.variable_params
     total = float(np.linalg.norm(ut))
     worst = 0.0
     for name in dict.fromkeys(names):
@@ -580,12 +463,9 @@ class Ranking:
 
 
 def start_values(spec: FitSpec, replay: Replay) -> dict:
-    """Where a candidate's fit starts: its neutral parameters (battery_sag: exponent 1, where the
-    neutral exponent 0 is a flat spot of nothing to fit)."""
-    values = dict(spec.neutral)
-    if spec.name == "battery_sag":
-        values.update(exponent=1.0)
-    return values
+    """Where a candidate's fit starts: its neutral parameters, updated by the spec's ``start`` (battery_sag:
+    exponent 1, where the neutral exponent 0 is a flat spot of nothing to fit)."""
+    return {**spec.neutral, **(spec.start or {})}
 
 
 def k_f_term(scale: float = 1.0) -> Term:
@@ -611,11 +491,8 @@ def eligible(problem: Problem, candidates: tuple[str, ...] = CANDIDATES) -> tupl
         if spec.needs_motors and replay.inputs != "motors":
             skipped[name] = "rotor speeds are measured (a command delay does not change them)"
             continue
-        if name == "battery_sag" and replay.vehicle.thrust_map.depends_on_voltage:
-            skipped[name] = "the thrust map already takes the battery voltage (the rotor speeds show its sag)"
-            continue
-        if name == "battery_sag" and replay.vbat is None:
-            skipped[name] = "no battery voltage in the log"
+        if (why := EFFECTS[name].not_fittable(replay)) is not None:
+            skipped[name] = why
             continue
         todo.append(spec)
     return todo, skipped

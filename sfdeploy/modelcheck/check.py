@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..logs import FlightLog, read_any_log
-from ..sim.effects import validate_effects
+from ..effects import validate_effects
 from ..vehicle import VehicleModel
 from .candidates import CANDIDATES, K_F_LABEL, FitResult, Problem, Ranking, Split, channel_scales, eligible, \
     fit_k_f, group_rms, rank_candidates

@@ -12,7 +12,7 @@ data and mean what the effect says. A term of a fit is *not identifiable* when
   a parameter measured to be about zero (a c_z of linear drag in a level flight) still counts as
   determined;
 - a parameter (not at its neutral value) lies outside the physically plausible range its effect
-  documents (:class:`sfdeploy.sim.effects.Plausible`).
+  documents (:class:`sfdeploy.effects.Plausible`).
 
 Such a candidate is never significant and never the top; the page prints the reason.
 """
@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..sim.effects import EFFECTS, VehicleScale
+from ..effects import EFFECTS, VehicleScale
 
 if TYPE_CHECKING:
     from .candidates import Term

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..effects import EFFECTS, validate_effects
 from ..errors import InputError
-from ..sim.effects import EFFECTS, validate_effects
 from ..vehicle import VehicleModel
 from .candidates import CANDIDATES, K_F, FitResult, Term, fit_spec, fit_terms, group_rms, k_f_term, start_values
 from .check import Context, Options, prepare
@@ -169,28 +169,11 @@ def add_effects(log, vehicle: VehicleModel, effects: tuple[str, ...] | list[str]
                      problem.measured - pred_before, problem.measured - pred_after)
 
 
-def battery_voltage_model(ctx: Context) -> dict:
-    """v_full, drain (V/s) and load_drop (V) of the simulator's battery_sag voltage model, by least squares
-    on the measured voltage in flight: vbat = v_full - drain t - load_drop load (load = thrust / full)."""
-    r = ctx.replay
-    if r.vbat is None:
-        return {}
-    mask = r.mask
-    load = r.collective_thrust / (4 * r.vehicle.motor_thrust_max())
-    A = np.stack((np.ones(mask.sum()), -r.t.numpy()[mask], -load[mask]), axis=-1)
-    coef, *_ = np.linalg.lstsq(A, r.vbat.numpy()[mask], rcond=None)
-    params = EFFECTS["battery_sag"].params
-    out = {}
-    for key, value in zip(("v_full", "drain", "load_drop"), coef):
-        out[key] = float(np.clip(value, params[key].lo, params[key].hi))
-    return out
-
-
 def _new_vehicle(vehicle: VehicleModel, added: tuple[str, ...], effects: dict, scale: float, chosen: Variant,
                  before: dict, after: dict, ctx: Context, source: str) -> VehicleModel:
     fit = chosen.fit
-    if "battery_sag" in added:
-        effects = {**effects, "battery_sag": {**effects["battery_sag"], **battery_voltage_model(ctx)}}
+    # parameters an added effect measures in the log (battery_sag: its voltage model) join the fitted ones
+    effects = {**effects, **{n: {**effects[n], **EFFECTS[n].measured_params(ctx.replay)} for n in added}}
     group = max(GROUPS, key=lambda g: 0.0 if before[g] == 0 else 1.0 - after[g] / before[g])
     today = datetime.date.today().isoformat()
     red = 0.0 if before[group] == 0 else 1.0 - after[group] / before[group]

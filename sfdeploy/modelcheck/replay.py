@@ -9,7 +9,7 @@ lag exactly as the simulator runs them. Outputs compared, per time sample:
 
 The model's force and torque come from the rotors (f_i = k_f omega_i^2, roll/pitch
 moments from the rotor positions, yaw from k_m omega_i^2) plus the physical effects
-of :mod:`sfdeploy.sim.effects`, evaluated by the same classes the simulator uses
+of :mod:`sfdeploy.effects`, evaluated by the same classes the simulator uses
 (batch dimension = time samples). Derivatives are backward differences, so the
 one-step comparison matches the simulator's semi-implicit Euler step exactly; the
 noise is then averaged over short blocks (:meth:`Replay.blocks`).
@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from ..effects import Effect, EffectInputs, apply_effects, command_delay, force_effects, modelled_voltage
 from ..errors import InputError
 from ..frames import quat_conj, quat_integrate, quat_mul, quat_rotate, quat_rotate_inverse
 from ..logs.flight_log import FlightLog
-from ..sim.effects import BatterySag, Effect, EffectInputs, Latency, apply_effects
 from ..units import GRAVITY, rpm_to_rad_s
 from ..vehicle import VehicleModel
 
@@ -323,25 +323,21 @@ class Replay:
         vbat = (self.vbat[sel] if self.vbat is not None
                 else torch.full_like(thrust[:, 0], self.vehicle.battery_nominal))
         return EffectInputs(p=p, v=v, q=q, v_body=v_body, w=self.w[sel] if w is None else w,
-                            rotor_speed=rotor, motor_thrust=thrust, vbat=vbat, t=self.t[sel])
+                            rotor_speed=rotor, motor_thrust=thrust, vbat=vbat, t=self.t[sel], vehicle=self.vehicle)
 
     def _forces(self, effects: list[Effect], rotor: torch.Tensor, k_f_scale: float, sel=slice(None), p=None,
                 v=None, w=None) -> tuple[torch.Tensor, torch.Tensor]:
         omega2 = rotor * rotor
         thrust = self.vehicle.k_f * k_f_scale * omega2
         torque = omega2 @ self._omega2_to_torque
-        force_effects = [e for e in effects if not isinstance(e, Latency)]
+        forcing = force_effects(effects)
         force_body = torch.zeros_like(rotor[:, :3])
-        if force_effects:
+        if forcing:
             x = self.effect_inputs(rotor, thrust, sel, p, v, w)
-            battery = next((e for e in force_effects if isinstance(e, BatterySag)), None)
-            if battery is not None:
-                # as in the simulator: a voltage-aware thrust map already sees the voltage
-                battery.scales_thrust = not self.vehicle.thrust_map.depends_on_voltage
-                if self.vbat is None:
-                    x.vbat = battery.voltage(x, self.vehicle.motor_thrust_max())
-            force_body, force_world, thrust, torque = apply_effects(force_effects, x, thrust, torque)
-            if any(type(e).force_world is not Effect.force_world for e in force_effects):
+            if self.vbat is None and (modelled := modelled_voltage(forcing, x)) is not None:
+                x.vbat = modelled  # a log without a voltage: the modelled one, as in the simulator
+            force_body, force_world, thrust, torque = apply_effects(forcing, x, thrust, torque)
+            if any(type(e).force_world is not Effect.force_world for e in forcing):
                 force_body = force_body + quat_rotate_inverse(x.q, force_world)
         torque = torque + thrust @ self._thrust_to_torque
         force_body = force_body + torch.nn.functional.pad(thrust.sum(-1, keepdim=True), (2, 0))
@@ -352,7 +348,7 @@ class Replay:
 
         ``k_f_scale`` multiplies every rotor's thrust (a refitted k_f, and with it the thrust map).
         """
-        delay = next((e.delay for e in effects if isinstance(e, Latency)), 0.0)
+        delay = command_delay(effects)
         if delay and self.inputs == "rpm":
             delay = 0.0  # measured rotor speeds already carry any command delay
         force, torque = self._forces(list(effects), self.rotor_speed(delay), k_f_scale)
@@ -441,7 +437,7 @@ def open_loop(replay: Replay, effects: list[Effect] = (), k_f_scale: float = 1.0
     starts = starts[(csum[starts + steps + 1] - csum[starts]) == 0]
     if len(starts) == 0:
         raise InputError(f"{meas.name}: no stretch of {horizon} s in flight for the open-loop prediction")
-    delay = next((e.delay for e in effects if isinstance(e, Latency)), 0.0)
+    delay = command_delay(effects)
     rotor_all = replay.rotor_speed(delay if replay.inputs == "motors" else 0.0)
     effects = list(effects)
     J = torch.as_tensor(np.asarray(replay.vehicle.inertia), dtype=_DT)

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..sim.effects import EFFECTS
+from ..effects import EFFECTS
 from .candidates import ALPHA, K_F, FitResult, FitSpec, Problem, Term, fit_terms, group_gain, group_rms, k_f_term, \
     price, start_values
 from .replay import GROUPS

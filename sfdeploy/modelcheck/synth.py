@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from .. import __version__
+from ..effects import EFFECTS
 from ..errors import InputError
 from ..frames import quat_integrate
 from ..logs.flight_log import OPTIONAL_COLUMNS, REQUIRED_COLUMNS, FlightLog, FlightLogWriter
@@ -54,24 +55,12 @@ CONTROL_PERIOD = 0.01  # s, the controller's period (100 Hz)
 
 
 HIDDEN_EFFECT_EXAMPLES: dict[str, tuple[dict, str, str]] = {
-    # effect: (hidden effects, trajectory that excites it, inputs to replay); sizes from reference/SYSID.md
-    "rotor_drag": ({"rotor_drag": {"k_d": 2.0e-6}}, "agile3d", "auto"),  # 0.4 m/s^2 at 1 m/s
-    "induced_inflow": ({"induced_inflow": {"k_z": 1.2e-6}}, "climb", "auto"),  # 2.8 % of hover thrust per m/s
-    "ground_effect": ({"ground_effect": {"rotor_radius": 0.023}}, "hops", "auto"),  # +9 % at 2 cm
-    "battery_sag": ({"battery_sag": {"v_full": 4.15, "drain": 0.004, "load_drop": 0.3, "v_nominal": 4.0,
-                                     "exponent": 1.8}}, "agile3d", "auto"),  # 4.1 -> 3.7 V: -17 % thrust
-    # one weak motor (a chipped propeller): 6 % less thrust; less the patterns no log can tell from others
-    # (the spin-direction pattern, and the uniform one that is k_f's, see candidates.py) the tool reports
-    # (1, 0.97, 1, 1.03) and k_f x 0.985
-    "motor_asymmetry": ({"motor_asymmetry": {"scale": [1.0, 0.94, 1.0, 1.0]}}, "agile3d", "auto"),
-    "latency": ({"latency": {"delay": 0.03}}, "agile3d", "motors"),  # 30 ms command delay
-    "thrust_linear_term": ({"thrust_linear_term": {"k_lin": 2.0e-6}}, "agile3d", "auto"),  # 5 % of hover thrust
-    "com_offset": ({"com_offset": {"offset": [0.002, -0.0015, 0.0]}}, "agile3d", "auto"),  # 2.5 mm
-    "constant_force": ({"constant_force": {"force": [0.004, -0.003, 0.002]}}, "agile3d", "auto"),  # a draught
-    "linear_drag": ({"linear_drag": {"c_xy": 0.0144, "c_z": 0.0}}, "agile3d", "auto"),  # 0.45 1/s x 32 g
+    name: ({name: dict(cls.example.params)}, cls.example.trajectory, cls.example.inputs)
+    for name, cls in EFFECTS.items() if cls.example is not None
 }
-"""One hidden effect per candidate with a realistic size and a trajectory that excites it: the
-model check's own acceptance tests (``tests/test_modelcheck.py``, ``bench/modelcheck_hidden.py``)."""
+"""effect: (hidden effects, trajectory that excites it, inputs to replay), from each effect's ``example``
+(:class:`~sfdeploy.effects.HiddenExample`, realistic sizes from reference/SYSID.md): the model check's own
+acceptance tests (``tests/test_modelcheck.py``, ``bench/modelcheck_hidden.py``)."""
 
 
 @dataclass(frozen=True)

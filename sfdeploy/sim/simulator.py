@@ -40,7 +40,7 @@ from ..errors import InputError
 from ..frames import quat_integrate, quat_rotate, quat_rotate_inverse
 from ..types import State
 from ..vehicle import VehicleModel
-from .effects import BatterySag, Effect, EffectInputs, Latency, StateNoise, apply_effects, make_effect
+from ..effects import Effect, EffectInputs, apply_effects, command_delay, force_effects, make_effect, modelled_voltage
 from .rate_control import make_rate_controller
 
 PARAMS = ("mass", "inertia", "k_f", "motor_tau_up", "motor_tau_down")
@@ -117,14 +117,8 @@ class Simulator:
         self.effects: list[Effect] = [
             make_effect(n, p) for n, p in (vehicle.effects if effects is None else effects).items()
         ]
-        self._force_effects = [e for e in self.effects if not isinstance(e, (Latency, StateNoise))]
-        self._battery = next((e for e in self.effects if isinstance(e, BatterySag)), None)
-        if self._battery is not None:
-            # a voltage-aware thrust map already sees the sagging voltage; otherwise the effect scales thrust
-            self._battery.scales_thrust = not vehicle.thrust_map.depends_on_voltage
-        self._noise = next((e for e in self.effects if isinstance(e, StateNoise)), None)
-        latency = next((e for e in self.effects if isinstance(e, Latency)), None)
-        self.delay_steps = 0 if latency is None else round(latency.delay / dt)
+        self._force_effects = force_effects(self.effects)
+        self.delay_steps = round(command_delay(self.effects) / dt)
         self.controller = make_rate_controller(vehicle, self.device, dtype)
 
         self.state = State(
@@ -253,11 +247,10 @@ class Simulator:
             t = t + self._dt_rate
         return (p.T, q.T, v.T, w.T, rotor.T, vbat, t), ctrl_state, motors.T, specific_force.T, cmd_queue
 
-    @staticmethod
-    def _effect_inputs(p, q, v, w, rotor, vbat, t, motor_thrust) -> EffectInputs:
+    def _effect_inputs(self, p, q, v, w, rotor, vbat, t, motor_thrust) -> EffectInputs:
         """What the effects see, (B, n) views of the component-major tensors."""
         return EffectInputs(p=p.T, v=v.T, q=q.T, v_body=quat_rotate_inverse(q, v, dim=0).T, w=w.T,
-                            rotor_speed=rotor.T, motor_thrust=motor_thrust.T, vbat=vbat, t=t)
+                            rotor_speed=rotor.T, motor_thrust=motor_thrust.T, vbat=vbat, t=t, vehicle=self.vehicle)
 
     def _rigid_body(self, p, q, v, w, rotor, vbat, t):
         """Forces and torques of the current rotor speeds, then one semi-implicit Euler step of ``self._h`` s."""
@@ -266,9 +259,8 @@ class Simulator:
         drag = self._omega2_to_wrench @ omega2
         if self._force_effects:
             x = self._effect_inputs(p, q, v, w, rotor, vbat, t, thrust)
-            if self._battery is not None:
-                vbat = self._battery.voltage(x, self.vehicle.motor_thrust_max())
-                x.vbat = vbat
+            if (modelled := modelled_voltage(self._force_effects, x)) is not None:
+                vbat = x.vbat = modelled
             force_body, force_world, thrust, torque_effects = (
                 y.T for y in apply_effects(self._force_effects, x, thrust.T, torch.zeros_like(x.w)))
         # body torque, then the specific force in the body frame: thrust along +z plus effect forces
@@ -298,19 +290,11 @@ class Simulator:
 
     # -- what sensors and estimators see ------------------------------------
     def observe(self) -> State:
-        """The state as an estimator reports it: the true state, plus noise if ``state_noise`` is on."""
+        """The state as an estimator reports it: the true state as each effect's ``observe`` changes it
+        (``state_noise`` adds noise)."""
         s = self.state.clone()
-        if self._noise is None:
-            return s
-        n = self._noise
-
-        def noise(like: torch.Tensor, std: float) -> torch.Tensor:
-            return torch.randn(like.shape, generator=self.generator, device=self.device, dtype=self.dtype) * std
-
-        s.p = s.p + noise(s.p, n.pos_std)
-        s.v = s.v + noise(s.v, n.vel_std)
-        s.w = s.w + noise(s.w, n.rate_std)
-        s.q = quat_integrate(s.q, noise(s.w, n.att_std), 1.0)  # a small random rotation
+        for e in self.effects:
+            s = e.observe(s, self.generator)
         return s
 
 

@@ -86,7 +86,7 @@ class TrainConfig:
     crash_height: float = 0.1  # m
     max_distance: float = 1.0  # m from the current reference
     dr: dict[str, list[float]] = field(default_factory=dict)  # param -> [lo, hi] scale of the nominal value
-    effects: dict[str, dict] = field(default_factory=dict)  # simulator effects (sfdeploy.sim.effects)
+    effects: dict[str, dict] = field(default_factory=dict)  # simulator effects (sfdeploy.effects)
     rate_hz: float = 0.0  # onboard rate controller rate (0: the vehicle's)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -163,7 +163,7 @@ class TrainConfig:
                              f"= {self.frames_per_iteration}")
         if self.reward.smoothness_weight < 0:
             raise InputError(f"config reward.smoothness_weight: must be >= 0, got {self.reward.smoothness_weight}")
-        from ..sim.effects import EFFECTS
+        from ..effects import EFFECTS
 
         for name in self.effects:
             if name not in EFFECTS:

@@ -258,7 +258,7 @@ def vehicle_from_dict(d: object) -> VehicleModel:
             f"thrust_map: full thrust {model.max_collective_thrust():.4g} N does not lift the weight "
             f"{model.weight:.4g} N"
         )
-    from ..sim.effects import validate_effects  # effects live with the simulator
+    from ..effects import validate_effects
 
     validate_effects(model.effects, field="effects")
     return model
