@@ -42,6 +42,7 @@ stop_motors() (the loop calls it however the flight ends), what it sends:
 from __future__ import annotations
 
 import collections
+import enum
 import threading
 import time
 from collections.abc import Callable
@@ -79,6 +80,36 @@ class Px4LinkOptions:
     arm_hold_timeout: float = 5.0  # armed at idle without a command from the loop: disarm
     heartbeat_timeout: float = 3.0  # PX4 heartbeat (1 Hz) lost during the flight
     max_rates: tuple[float, float, float] = PX4_MAX_RATES  # rad/s, the clip of body-rate setpoints
+
+
+class Px4Phase(enum.Enum):
+    """Where the link is with PX4. The loop's thread moves it along CLOSED -> CONNECTING -> PREARM ->
+    ARMED_IDLE -> FLIGHT -> STOPPING (-> SETTLING -> STOPPING on the ground) -> CLOSED; the I/O thread moves
+    ARMED_IDLE or FLIGHT to TRIPPED. Every write holds the link's lock."""
+
+    CLOSED = "closed"  # no connection: before open(), after close()
+    CONNECTING = "connecting"  # waiting for PX4's heartbeat, asking for its streams and parameters; nothing to fly sent
+    PREARM = "prearm"  # idle setpoints streamed before asking for OFFBOARD and arming
+    ARMED_IDLE = "armed_idle"  # armed in OFFBOARD, idle setpoints until the loop's first command (arm_hold_timeout)
+    FLIGHT = "flight"  # the loop's setpoints; the watchdog lands PX4 when they stop for watchdog_timeout
+    TRIPPED = "tripped"  # the watchdog or the arm-hold timeout told PX4 to land or disarm; nothing more streamed
+    STOPPING = "stopping"  # the stop sequence: land or disarm commands, no setpoints
+    SETTLING = "settling"  # stopping on the ground: zero-thrust setpoints for 0.5 s before the disarm
+
+    @property
+    def streams_idle(self) -> bool:
+        """The I/O thread streams idle (zero thrust, zero rate) setpoints in this phase."""
+        return self in (Px4Phase.PREARM, Px4Phase.ARMED_IDLE, Px4Phase.SETTLING)
+
+    @property
+    def armed_by_link(self) -> bool:
+        """PX4 was armed by this link and must stay armed in OFFBOARD (otherwise: a fault)."""
+        return self in (Px4Phase.ARMED_IDLE, Px4Phase.FLIGHT)
+
+    @property
+    def engaged(self) -> bool:
+        """Idle setpoints, OFFBOARD or arming were sent: a stop must land or disarm."""
+        return self not in (Px4Phase.CLOSED, Px4Phase.CONNECTING)
 
 
 @dataclass
@@ -121,7 +152,7 @@ class Px4Link(Link):
         self._worker: MavlinkWorker | None = None
         self._commands: CommandSender | None = None
         self._t0 = time.monotonic()
-        self._phase = "closed"  # prearm -> armed_idle -> flight -> stopping (or tripped)
+        self._phase = Px4Phase.CLOSED  # see Px4Phase; written only under self._lock
         self._hb: _Heartbeat | None = None
         self._raw: tuple | None = None  # newest state as received (the I/O thread's, plain numbers)
         self._latest: StateSample | None = None  # ... converted to ENU/FLU by the loop's thread, on demand
@@ -177,7 +208,7 @@ class Px4Link(Link):
             setup_signing(conn, self.key)
         self._worker = MavlinkWorker(conn, self._on_message, self._on_tick, name="sfdeploy-px4-link")
         self._commands = CommandSender(self._worker, AUTOPILOT_SYSID, AUTOPILOT_COMPID)
-        self._phase = "connecting"
+        self._set_phase(Px4Phase.CONNECTING)
         self._worker.start()
         try:
             self._wait(lambda: self._hb is not None, o.connect_timeout,
@@ -217,7 +248,7 @@ class Px4Link(Link):
     def _engage(self) -> None:
         o = self.options
         self._preflight()
-        self._set_phase("prearm")  # the I/O thread streams idle setpoints from now on
+        self._set_phase(Px4Phase.PREARM, wake=True)  # the I/O thread streams idle setpoints from now on
         time.sleep(o.offboard_stream_time)
         result = self._command(mavlink.MAV_CMD_DO_SET_MODE, [CUSTOM_MODE, MAIN_OFFBOARD, 0])
         if result != ACCEPTED:
@@ -230,7 +261,7 @@ class Px4Link(Link):
         self._wait(lambda: self._hb.armed, 2.0, "PX4 acknowledged arming but its heartbeat does not show it")
         with self._lock:
             self._armed_at = time.monotonic()
-            self._phase = "armed_idle"
+            self._phase = Px4Phase.ARMED_IDLE
         log.info("PX4 armed in OFFBOARD; streaming idle setpoints until the first command")
 
     def _stream(self, msg_id: int, rate_hz: float) -> int | None:
@@ -306,10 +337,12 @@ class Px4Link(Link):
             time.sleep(0.005)
 
     # -- the I/O thread ------------------------------------------------------
-    def _set_phase(self, phase: str) -> None:
+    def _set_phase(self, phase: Px4Phase, wake: bool = False) -> None:
+        """Move to ``phase`` (under the lock); ``wake``: let the I/O thread act on it at once."""
         with self._lock:
             self._phase = phase
-        self._worker.tick_now()
+        if wake:
+            self._worker.tick_now()
 
     def _on_message(self, msg) -> None:
         kind = msg.get_type()
@@ -351,7 +384,9 @@ class Px4Link(Link):
         hb = _Heartbeat(msg.custom_mode, bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), msg.autopilot,
                         time.monotonic(), msg.system_status)
         self._hb = hb
-        if self._phase in ("armed_idle", "flight"):
+        with self._lock:
+            phase = self._phase
+        if phase.armed_by_link:
             if hb.custom_mode != MODE_OFFBOARD:
                 self._set_fault(f"PX4 left OFFBOARD, now in {px4_mode_name(hb.custom_mode)}")
             elif not hb.armed:
@@ -396,26 +431,25 @@ class Px4Link(Link):
         with self._lock:
             phase, last_send, armed_at = self._phase, self._last_send, self._armed_at
         next_tick = self._next_heartbeat
-        if phase in ("prearm", "armed_idle", "settling"):
+        if phase.streams_idle:
             self._send_setpoint(conn, 0.0, (0.0, 0.0, 0.0))
             next_tick = now + 1.0 / o.state_rate_hz
-            if phase == "armed_idle" and now - armed_at > o.arm_hold_timeout:
+            if phase is Px4Phase.ARMED_IDLE and now - armed_at > o.arm_hold_timeout:
                 self._trip(f"no command from the control loop {o.arm_hold_timeout:g} s after arming; disarming",
                            ARM_DISARM, [0.0, 0.0])
-        elif phase == "flight":
+        elif phase is Px4Phase.FLIGHT:
             if now - last_send > o.watchdog_timeout:
                 self._trip(f"watchdog: no setpoint from the control loop for {now - last_send:.2f} s "
                            f"(limit {o.watchdog_timeout:g} s); PX4 told to land",
                            mavlink.MAV_CMD_DO_SET_MODE, [CUSTOM_MODE, MAIN_AUTO, SUB_LAND])
             else:
                 next_tick = min(next_tick, last_send + o.watchdog_timeout + 1e-3)
-        if phase in ("armed_idle", "flight") and self._hb is not None and now - self._hb.time > o.heartbeat_timeout:
+        if phase.armed_by_link and self._hb is not None and now - self._hb.time > o.heartbeat_timeout:
             self._set_fault(f"no HEARTBEAT from PX4 for {now - self._hb.time:.1f} s")
         return next_tick
 
     def _trip(self, reason: str, command: int, params: list[float]) -> None:
-        with self._lock:
-            self._phase = "tripped"
+        self._set_phase(Px4Phase.TRIPPED)
         self._set_fault(reason)
         log.warning("PX4 link: %s", reason)
         self._commands.send(command, params)
@@ -438,7 +472,8 @@ class Px4Link(Link):
         last, self._last_call = self._last_call, now
         with self._lock:
             phase, fault = self._phase, self._fault
-        if phase in ("flight", "tripped") and last is not None and now - last > self.options.watchdog_timeout:
+        stalled = last is not None and now - last > self.options.watchdog_timeout
+        if phase in (Px4Phase.FLIGHT, Px4Phase.TRIPPED) and stalled:
             loss = self._params.get("COM_OF_LOSS_T", 1.0)
             raise LinkError(f"the control loop stalled for {now - last:.2f} s: the setpoint stream stopped "
                             f"({'PX4 falls back after' if now - last < loss else 'beyond'} COM_OF_LOSS_T {loss:g} s)"
@@ -462,8 +497,8 @@ class Px4Link(Link):
             self.clipped += 1
         rates = tuple(clipped.tolist())
         with self._lock:
-            if self._phase == "armed_idle":
-                self._phase = "flight"
+            if self._phase is Px4Phase.ARMED_IDLE:
+                self._phase = Px4Phase.FLIGHT
             self._last_send = time.monotonic()
         self._worker.call(lambda conn: self._send_setpoint(conn, thrust, rates))
         self.sent += 1
@@ -479,8 +514,8 @@ class Px4Link(Link):
         if self._worker is None or not self._worker.alive:
             return
         with self._lock:
-            engaged = self._phase not in ("connecting", "closed")  # idle setpoints, OFFBOARD or arming were sent
-            self._phase = "stopping"
+            engaged = self._phase.engaged
+            self._phase = Px4Phase.STOPPING
             hb = self._hb
         sample = self._sample()
         if hb is None or not hb.armed or not engaged:  # (a vehicle armed by someone else is left to them)
@@ -490,11 +525,10 @@ class Px4Link(Link):
             s = sample.state
             on_ground = float(s.p[0, 2]) - self._origin_z < 0.15 and float(s.v[0].norm()) < 0.3
         if on_ground and hb.custom_mode == MODE_OFFBOARD:
-            self._set_phase("settling")  # zero thrust on the ground
+            self._set_phase(Px4Phase.SETTLING, wake=True)  # zero thrust on the ground
             time.sleep(0.5)
             result = self._command(ARM_DISARM, [0.0, 0.0])
-            with self._lock:
-                self._phase = "stopping"
+            self._set_phase(Px4Phase.STOPPING)
             if result == ACCEPTED:
                 self.stop_report.append("on the ground: zero thrust 0.5 s, disarm ACCEPTED")
                 log.info("PX4 disarmed on the ground")
@@ -516,7 +550,7 @@ class Px4Link(Link):
     def close(self) -> None:
         if self._worker is not None:
             self._worker.stop()
-        self._phase = "closed"
+        self._set_phase(Px4Phase.CLOSED)
 
     # -- reporting -----------------------------------------------------------
     def health(self) -> dict:
