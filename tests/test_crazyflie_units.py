@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from sfdeploy.crazyflie import crtp
-from sfdeploy.crazyflie.firmware import FirmwareCommander, KalmanVariance
+from sfdeploy.crazyflie.firmware import FirmwareCommander, KalmanVariance, WatchdogState
 from sfdeploy.crazyflie.params import load_param_set
 from sfdeploy.crazyflie.tables import firmware_params
 from sfdeploy.crazyflie.setpoint import (ctbr_to_legacy, legacy_thrust_to_fraction, legacy_wire_to_rates,
@@ -136,10 +136,10 @@ def test_watchdog_levels_out_then_cuts_motors(vehicle):
     clock.t += 0.2  # 0.6 s without a setpoint: level out, thrust kept
     tilted = (math.cos(0.05), math.sin(0.05), 0.0, 0.0)  # rolled 0.1 rad
     thrust, rates = _command(fw, tilted)
-    assert thrust == pytest.approx(40000 / PWM_FULL_SCALE) and fw.watchdog_state == "level"
+    assert thrust == pytest.approx(40000 / PWM_FULL_SCALE) and fw.watchdog_state is WatchdogState.LEVEL
     assert rates[0] == pytest.approx(-(6.0 * 0.1 + 3.0 * 0.1 * DT), rel=1e-6)  # attitude PID (kp 6, ki 3) to level
     clock.t += 1.5  # 2.1 s: motors off and the thrust lock closed
-    assert _command(fw) is None and fw.watchdog_state == "shutdown" and fw.thrust_locked
+    assert _command(fw) is None and fw.watchdog_state is WatchdogState.SHUTDOWN and fw.thrust_locked
 
 
 def test_angle_mode_uses_the_attitude_pid(vehicle):

@@ -32,6 +32,7 @@ All rates here are body FLU in rad/s; the wire signs live in :mod:`.setpoint`.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import threading
 import time
@@ -49,6 +50,14 @@ HL_PERIOD_S = 0.01  # RATE_HL_COMMANDER 100 Hz
 PRIORITY_DISABLE, PRIORITY_HIGHLEVEL, PRIORITY_CRTP = 0, 1, 2
 AXES = ("Roll", "Pitch", "Yaw")
 
+
+class WatchdogState(enum.Enum):
+    """The firmware's setpoint watchdog: what the age of the current setpoint does to it."""
+
+    IDLE = "idle"  # the null setpoint (motors off): nothing to watch
+    ACTIVE = "active"  # a setpoint younger than WATCHDOG_LEVEL_S: flown as given
+    LEVEL = "level"  # older than WATCHDOG_LEVEL_S: roll and pitch levelled, yaw rate 0, x and y released
+    SHUTDOWN = "shutdown"  # older than WATCHDOG_SHUTDOWN_S: motors off, thrust lock closed
 
 
 def _is_null(sp: Setpoint) -> bool:
@@ -81,7 +90,7 @@ class FirmwareCommander:
         self._state: tuple[Vec3, Vec3, float] = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)  # p, v, yaw last seen
         self.thrust_locked = True
         self.emergency_stopped = False
-        self.watchdog_state = "idle"  # idle | active | level | shutdown
+        self.watchdog_state = WatchdogState.IDLE
 
     @property
     def setpoint_source(self) -> str:
@@ -168,18 +177,18 @@ class FirmwareCommander:
             self._tick += 1
             sp, age = self._sp, self._clock() - self._sp_t
             if _is_null(sp):
-                self.watchdog_state = "idle"
+                self.watchdog_state = WatchdogState.IDLE
             elif age > WATCHDOG_SHUTDOWN_S:
                 self._sp = sp = null_setpoint()
                 self.thrust_locked = True
-                self.watchdog_state = "shutdown"
+                self.watchdog_state = WatchdogState.SHUTDOWN
             elif age > WATCHDOG_LEVEL_S:
-                self.watchdog_state = "level"
+                self.watchdog_state = WatchdogState.LEVEL
                 sp = dataclasses.replace(sp, mode_x=Mode.DISABLE, mode_y=Mode.DISABLE, mode_roll=Mode.ABS,
                                          mode_pitch=Mode.ABS, mode_yaw=Mode.VELOCITY, mode_quat=Mode.DISABLE,
                                          attitude=(0.0, 0.0, 0.0), attitude_rate=(0.0, 0.0, 0.0))
             else:
-                self.watchdog_state = "active"
+                self.watchdog_state = WatchdogState.ACTIVE
         if self.emergency_stopped:
             return None
         if sp.is_body_rate():

@@ -53,7 +53,7 @@ from ..sim.realtime import RealtimeVehicle, Snapshot
 from ..vehicle import VehicleModel
 from . import crtp, supervisor
 from .commander_packets import Unsupported, decode_generic, handle_high_level
-from .firmware import FirmwareCommander, KalmanVariance
+from .firmware import FirmwareCommander, KalmanVariance, WatchdogState
 from .motors import firmware_to_vehicle_rotors
 from .tables import LOG_VARIABLES, LogVariable, ParamEntry, Readout, firmware_params
 
@@ -207,7 +207,7 @@ class SimCrazyflie:
         self._rx_thread: threading.Thread | None = None
         self._delay: _DelayLine | None = None
         self._die_timer: threading.Timer | None = None
-        self._watchdog_seen = "idle"
+        self._watchdog_seen = WatchdogState.IDLE
         self._rt_mark = (time.monotonic(), 0)
         self._t_started = 0.0
         self._outage_seen = False
@@ -292,7 +292,8 @@ class SimCrazyflie:
         console = f"  console: {new[-1]}" + (f" (+{len(new) - 1} more)" if len(new) > 1 else "") if new else ""
         return (f"t {self.uptime():7.2f} s  pos ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) m  "
                 f"motors {float(snap.motor_command.max()):.2f}  setpoints {self.stats['setpoints']} "
-                f"(flying: {self.commander.setpoint_source})  thrust {lock}  watchdog {self.commander.watchdog_state}  "
+                f"(flying: {self.commander.setpoint_source})  thrust {lock}  "
+                f"watchdog {self.commander.watchdog_state.value}  "
                 f"real time x{self.realtime_factor():.2f}{self._rejected_text()}{console}")
 
     def _rejected_text(self) -> str:
@@ -777,8 +778,8 @@ class SimCrazyflie:
         wd = self.commander.watchdog_state
         if wd != self._watchdog_seen:
             self._watchdog_seen = wd
-            if wd in ("level", "shutdown"):
-                self._event(f"watchdog_{wd}")
+            if wd in (WatchdogState.LEVEL, WatchdogState.SHUTDOWN):
+                self._event(f"watchdog_{wd.value}")
         readout = None
         now = self.uptime()
         with self._blocks_lock:
