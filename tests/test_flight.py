@@ -1,13 +1,16 @@
 """The flight loop over the in-process simulator link: logs, safety stops, Ctrl-C."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
 
 from sfdeploy.control import GeometricController, PolicyController
-from sfdeploy.errors import InputError
-from sfdeploy.flight.safety import SafetyConfig
+from sfdeploy.errors import InputError, SafetyStop
+from sfdeploy.flight.safety import SafetyConfig, SafetyMonitor
 from sfdeploy.flight.session import FlyOptions, fly
+from sfdeploy.links.base import StateSample
 from sfdeploy.links.sim_link import SimLink
 from sfdeploy.logs import FlightLogWriter, read_flight_log
 from sfdeploy.trajectories import make_trajectory
@@ -118,3 +121,16 @@ def test_stop_before_the_first_row_reports_the_reason(tmp_path, vehicle):
     assert s.result.steps == 0 and "geofence breach" in s.result.reason
     assert s.metrics is None and s.plot_path is None
     assert s.log_path.is_file() and s.log_path.with_suffix(".yaml").is_file()  # header and sidecar written
+
+
+def test_battery_check_reads_the_state_voltage(vehicle):
+    link = SimLink(vehicle)
+    link.connect()
+    monitor = SafetyMonitor(SafetyConfig(battery_range=(3.0, 4.4)), 0.01)
+    sample = link.read_state()
+    sample.extras.pop("vbat")  # the log column is not what safety reads
+    monitor.check_state(sample, 0.0)
+    bad = StateSample(state=dataclasses.replace(sample.state, vbat=torch.tensor([0.0])), t_host=sample.t_host + 0.01,
+                      extras={"vbat": 4.0})
+    with pytest.raises(SafetyStop, match=r"implausible battery reading 0.00 V"):
+        monitor.check_state(bad, 0.01)

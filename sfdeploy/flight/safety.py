@@ -6,7 +6,8 @@ loop sends the link's stop command in the same period:
 - geofence: position outside the box ``[geofence_min, geofence_max]`` (world, m);
 - attitude: tilt beyond ``max_tilt_deg`` from level;
 - command: a NaN or infinite value from the controller;
-- battery: a reading outside the vehicle's plausible range (0 V, a broken sensor).
+- battery: the state's battery reading (``State.vbat``) outside the vehicle's plausible range (0 V, a
+  broken sensor).
 """
 
 from __future__ import annotations
@@ -73,8 +74,8 @@ class SafetyMonitor:
         tilt = float(rad_to_deg(tilt_angle(s.q[0])))
         if tilt > c.max_tilt_deg:
             raise SafetyStop(f"attitude limit: tilt {tilt:.0f} deg > {c.max_tilt_deg:.0f} deg")
-        vbat = sample.extras.get("vbat")
-        if c.battery_range is not None and vbat is not None:
+        if c.battery_range is not None and s.vbat is not None:
+            vbat = float(s.vbat[0])
             lo, hi = c.battery_range
             if not (math.isfinite(vbat) and lo <= vbat <= hi):
                 raise SafetyStop(f"implausible battery reading {vbat:.2f} V (expected {lo}..{hi} V)")
