@@ -159,6 +159,11 @@ def tilt_angle(q: torch.Tensor) -> torch.Tensor:
     return torch.acos(up_z.clamp(-1.0, 1.0))
 
 
+def quat_angle(q: torch.Tensor) -> torch.Tensor:
+    """The rotation angle of unit quaternions (..., 4), rad in [0, pi] (q and -q give the same)."""
+    return 2.0 * torch.acos(q[..., 0].abs().clamp(0.0, 1.0))
+
+
 def vee(S: torch.Tensor) -> torch.Tensor:
     """The vector of a skew-symmetric matrix (..., 3, 3) -> (..., 3)."""
     return torch.stack((S[..., 2, 1], S[..., 0, 2], S[..., 1, 0]), dim=-1)

@@ -27,6 +27,11 @@ def rad_to_deg(x):
     return x * (180.0 / math.pi)
 
 
+def wrap_degrees(x):
+    """An angle (or angle difference) in degrees wrapped to [-180, 180); works on floats, numpy and torch."""
+    return (x + 180.0) % 360.0 - 180.0
+
+
 def grams_to_newtons(x):
     """A force in grams-force (a load-cell reading) to newtons."""
     return x * (GRAVITY / 1000.0)
@@ -76,3 +81,8 @@ def milli_to_si(values):
 def milliseconds_to_seconds(ms):
     """A time in ms (firmware log timestamps, some CSV files) to seconds."""
     return ms / 1000.0
+
+
+def seconds_to_milliseconds(s):
+    """A time in seconds to ms (for reports)."""
+    return s * 1000.0

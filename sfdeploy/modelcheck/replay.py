@@ -8,7 +8,8 @@ lag exactly as the simulator runs them. Outputs compared, per time sample:
 - the body torque (N m, FLU): measured as J dw/dt + w x J w from the gyro.
 
 The model's force and torque come from the rotors (f_i = k_f omega_i^2, roll/pitch
-moments from the rotor positions, yaw from k_m omega_i^2) plus the physical effects
+moments from the rotor positions, yaw from k_m omega_i^2: the rotor wrench of
+:mod:`sfdeploy.vehicle.rotors`, the simulator's) plus the physical effects
 of :mod:`sfdeploy.effects`, evaluated by the same classes the simulator uses
 (batch dimension = time samples). Derivatives are backward differences, so the
 one-step comparison matches the simulator's semi-implicit Euler step exactly; the
@@ -29,10 +30,12 @@ import torch
 
 from ..effects import Effect, EffectInputs, apply_effects, command_delay, force_effects, modelled_voltage
 from ..errors import InputError
-from ..frames import quat_conj, quat_integrate, quat_mul, quat_rotate, quat_rotate_inverse
+from ..frames import quat_angle, quat_conj, quat_integrate, quat_mul, quat_rotate, quat_rotate_inverse
 from ..logs.flight_log import FlightLog
-from ..units import GRAVITY, rpm_to_rad_s
+from ..units import GRAVITY, rad_to_deg, rpm_to_rad_s
 from ..vehicle import VehicleModel
+from ..vehicle.motor_response import lag_factor, lag_response, steady_rotor_speed
+from ..vehicle.rotors import RotorWrench, match_rotor_order, rotor_thrust
 
 CHANNELS = ("fx", "fy", "fz", "tx", "ty", "tz")
 CHANNEL_UNITS = ("N", "N", "N", "N m", "N m", "N m")
@@ -166,22 +169,11 @@ def measured_from_log(log: FlightLog, vehicle: VehicleModel, name: str | None = 
 
 
 def _motor_order(meta: dict, vehicle: VehicleModel, name: str) -> list[int]:
-    """For each vehicle rotor, the log motor at the same angle (identity if the log does not say)."""
+    """For each vehicle rotor, the log motor at the same angle (the vehicle's order if the log does not say)."""
     angles = meta.get("rotor_angles_deg")
     if angles is None:
         return [0, 1, 2, 3]
-    order = []
-    for a in vehicle.rotor_angles_deg:
-        match = [i for i, b in enumerate(angles) if abs((a - b + 180.0) % 360.0 - 180.0) < 1.0]
-        if len(match) != 1:
-            raise InputError(f"flight log {name}: its motors sit at {list(angles)} deg, the vehicle's rotors at "
-                             f"{list(vehicle.rotor_angles_deg)} deg: no one-to-one match")
-        order.append(match[0])
-    dirs = meta.get("rotor_directions")
-    if dirs is not None and [dirs[i] for i in order] != list(vehicle.rotor_directions):
-        raise InputError(f"flight log {name}: its motors spin {list(dirs)}, the vehicle's rotors at the same "
-                         f"angles spin {list(vehicle.rotor_directions)}")
-    return order
+    return match_rotor_order(angles, vehicle.geometry, meta.get("rotor_directions"), what=f"flight log {name}")
 
 
 def _repair_rpm(rpm: np.ndarray, motors: np.ndarray, t: np.ndarray, vehicle: VehicleModel,
@@ -189,8 +181,7 @@ def _repair_rpm(rpm: np.ndarray, motors: np.ndarray, t: np.ndarray, vehicle: Veh
     """Replace failed rotor-speed channels by command -> speed estimates fitted on the healthy ones.
     ``order[i]`` is the log's motor index of vehicle rotor i (for the notes)."""
     dt = float(np.median(np.diff(t)))
-    a = min(1.0, dt / vehicle.motor_time_constant)
-    lagged = first_order_lag(motors, a)
+    lagged = lag_response(torch.as_tensor(motors), lag_factor(dt, vehicle.motor_time_constant)).numpy()
     running = np.median(rpm, axis=1) > 1000.0  # samples where the rotors turn
     if np.count_nonzero(running) < 20:
         return rpm
@@ -214,27 +205,13 @@ def _repair_rpm(rpm: np.ndarray, motors: np.ndarray, t: np.ndarray, vehicle: Veh
     return rpm
 
 
-def first_order_lag(x: np.ndarray, alpha: float) -> np.ndarray:
-    """y_k = y_{k-1} + alpha (x_k - y_{k-1}) along axis 0, starting at rest at x_0 (the simulator's motor
-    update), as a convolution with the impulse response alpha (1 - alpha)^j done by FFT."""
-    if alpha >= 1.0:
-        return x.copy()
-    taps = int(np.ceil(np.log(1e-16) / np.log(1.0 - alpha)))  # the response has decayed below 1e-16
-    n, m = len(x), taps + len(x)
-    padded = np.concatenate((np.repeat(x[:1], taps, axis=0), x))  # at rest before the log starts
-    h = alpha * (1.0 - alpha) ** np.arange(taps + 1)
-    size = 1 << int(np.ceil(np.log2(m + taps + 1)))
-    y = np.fft.irfft(np.fft.rfft(padded, size, axis=0) * np.fft.rfft(h, size)[:, None], size, axis=0)
-    return y[taps:taps + n]
-
-
 def motor_response(command: np.ndarray, t: np.ndarray, vehicle: VehicleModel, vbat: np.ndarray | None,
                    delay: float = 0.0) -> np.ndarray:
     """Rotor speeds (N, 4) rad/s the simulator's motor model makes of logged motor commands (N, 4).
 
-    The steady-state speed is sqrt(thrust_map(command, vbat) / k_f); the rotor follows it
-    with the first-order lag of the vehicle (separate spin-up/down constants if given),
-    one update per sample as the simulator's rate-controller tick does. ``delay`` s shifts the
+    The motor response of :mod:`sfdeploy.vehicle.motor_response` (steady-state speed from the thrust
+    map at the previous sample's vbat, then the vehicle's first-order lag), one update per sample as
+    the simulator's rate-controller tick does. ``delay`` s shifts the
     commands later (the ``latency`` effect), by linear interpolation in time.
     """
     if delay > 0:
@@ -242,21 +219,11 @@ def motor_response(command: np.ndarray, t: np.ndarray, vehicle: VehicleModel, vb
         for i in range(command.shape[1]):
             shifted[:, i] = np.interp(t - delay, t, command[:, i])
         command = shifted
-    v = vehicle.battery_nominal if vbat is None else np.concatenate(([vbat[0]], vbat[:-1]))[:, None]
-    thrust = vehicle.thrust_map.thrust(torch.as_tensor(command), torch.as_tensor(v)).numpy()
-    target = np.sqrt(np.maximum(thrust, 0.0) / vehicle.k_f)
+    v = vehicle.battery_nominal if vbat is None else torch.as_tensor(_previous(vbat)[:, None])
+    target = steady_rotor_speed(vehicle.thrust_map, torch.as_tensor(command), v, 1.0 / vehicle.k_f)
     dt = float(np.median(np.diff(t)))
-    tau_up = vehicle.motor_time_constant
-    tau_down = vehicle.motor_time_constant_down or tau_up
-    a_up, a_down = min(1.0, dt / tau_up), min(1.0, dt / tau_down)
-    if a_up == a_down:
-        return first_order_lag(target, a_up)
-    rotor = np.empty_like(target)
-    r = target[0].copy()
-    for k in range(len(target)):
-        r = r + np.where(target[k] >= r, a_up, a_down) * (target[k] - r)
-        rotor[k] = r
-    return rotor
+    tau_down = vehicle.motor_time_constant_down or vehicle.motor_time_constant
+    return lag_response(target, lag_factor(dt, vehicle.motor_time_constant), lag_factor(dt, tau_down)).numpy()
 
 
 class Replay:
@@ -285,11 +252,7 @@ class Replay:
         self.v_body = quat_rotate_inverse(self.q, self.v)
         self.t = T(meas.t - meas.t[0])
         self.vbat = None if meas.vbat is None else T(meas.vbat)
-        pos = vehicle.rotor_positions(_DT)
-        self._thrust_to_torque = torch.stack((pos[:, 1], -pos[:, 0], torch.zeros(4, dtype=_DT)), dim=-1)
-        dirs = torch.tensor(vehicle.rotor_directions, dtype=_DT)
-        self._omega2_to_torque = torch.stack((torch.zeros(4, dtype=_DT), torch.zeros(4, dtype=_DT),
-                                              -vehicle.k_m * dirs), dim=-1)
+        self._wrench = RotorWrench(vehicle.geometry, _DT)
         self._rotor_cache: dict[float, torch.Tensor] = {}
         self.measured = np.concatenate((meas.force, meas.torque), axis=-1)  # (N, 6)
         self.block_len = max(1, int(round(block / meas.dt)))
@@ -327,9 +290,10 @@ class Replay:
 
     def _forces(self, effects: list[Effect], rotor: torch.Tensor, k_f_scale: float, sel=slice(None), p=None,
                 v=None, w=None) -> tuple[torch.Tensor, torch.Tensor]:
-        omega2 = rotor * rotor
-        thrust = self.vehicle.k_f * k_f_scale * omega2
-        torque = omega2 @ self._omega2_to_torque
+        """Body force (N, 3) N and torque (N, 3) N m of rotor speeds (N, 4) rad/s at samples ``sel``: the rotor
+        wrench of the thrusts after the effects, plus the effects' own forces and torques."""
+        omega2, thrust = rotor_thrust(rotor, self.vehicle.k_f * k_f_scale)
+        torque = torch.zeros_like(rotor[:, :3])  # the effects' torques; the rotors' own come from the wrench
         forcing = force_effects(effects)
         force_body = torch.zeros_like(rotor[:, :3])
         if forcing:
@@ -339,9 +303,8 @@ class Replay:
             force_body, force_world, thrust, torque = apply_effects(forcing, x, thrust, torque)
             if any(type(e).force_world is not Effect.force_world for e in forcing):
                 force_body = force_body + quat_rotate_inverse(x.q, force_world)
-        torque = torque + thrust @ self._thrust_to_torque
-        force_body = force_body + torch.nn.functional.pad(thrust.sum(-1, keepdim=True), (2, 0))
-        return force_body, torque
+        rotor_torque, rotor_force = self._wrench(thrust.T, omega2.T)
+        return force_body + rotor_force.T, torque + rotor_torque.T
 
     def wrench(self, effects: list[Effect] = (), k_f_scale: float = 1.0) -> np.ndarray:
         """(N, 6) predicted body force (N) and torque (N m) with ``effects`` switched on.
@@ -462,7 +425,7 @@ def open_loop(replay: Replay, effects: list[Effect] = (), k_f_scale: float = 1.0
     end = s0 + steps
     v_err = (v - measured["v"][end]).numpy()
     dq = quat_mul(quat_conj(measured["q"][end]), q)
-    att = np.degrees(2 * np.arccos(np.clip(np.abs(dq[:, 0].numpy()), 0.0, 1.0)))
+    att = rad_to_deg(quat_angle(dq).numpy())
     return OpenLoop(horizon=horizon, windows=len(starts), velocity_rms=np.sqrt((v_err ** 2).mean(axis=0)),
                     attitude_rms=float(np.sqrt((att ** 2).mean())), start_times=replay.t[s0].numpy(),
                     velocity_error=np.linalg.norm(v_err, axis=-1), attitude_error=att)

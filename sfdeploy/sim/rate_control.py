@@ -23,7 +23,7 @@ from ..vehicle.thrust_map import px4_thrust_curve, px4_thrust_curve_inverse
 
 def mixer_matrix(vehicle: VehicleModel, dtype: torch.dtype = torch.float32) -> torch.Tensor:
     """(3, 4) map from (out_x, out_y, out_z) in PWM units to per-motor PWM offsets."""
-    pos = vehicle.rotor_positions(torch.float64)
+    pos = vehicle.geometry.positions(torch.float64)
     dirs = torch.tensor(vehicle.rotor_directions, dtype=torch.float64)
     m = torch.stack((torch.sign(pos[:, 1]) / 2, -torch.sign(pos[:, 0]) / 2, -dirs), dim=0)
     return m.to(dtype)
@@ -174,10 +174,7 @@ def px4_allocation_matrix(vehicle: VehicleModel) -> tuple[torch.Tensor, torch.Te
     Pseudo-inverse of the effectiveness of per-motor relative thrust on (roll, pitch, yaw torque,
     collective) from the rotor positions and k_m/k_f, normalised as ControlAllocationPseudoInverse does.
     """
-    pos = vehicle.rotor_positions(torch.float64)
-    dirs = torch.tensor(vehicle.rotor_directions, dtype=torch.float64)
-    effectiveness = torch.stack((pos[:, 1], -pos[:, 0], -dirs * vehicle.k_m / vehicle.k_f,
-                                 torch.ones(4, dtype=torch.float64)))
+    effectiveness = vehicle.geometry.effectiveness(vehicle.k_f)
     mix = torch.linalg.pinv(effectiveness)  # (4 motors, 4 axes)
     nonzero = (mix.abs() > 1e-3).sum(0).clamp_min(1).double()
     rp_scale = torch.sqrt(mix[:, :2].square().sum(0) / (nonzero[:2] / 2.0)).max()

@@ -4,7 +4,8 @@ One control period ``dt`` (0.01 s) of :meth:`Simulator.step` runs the onboard
 rate controller ``round(dt * rate_hz)`` times (once at 100 Hz as in SimpleFlight
 training, five times at 500 Hz as in the firmware). Each rate-controller tick:
 rate PID -> mixer -> first-order motors (rotor speed, discrete lag factor
-dt/T_m as in SimpleFlight) -> rotor thrust f_i = k_f omega_i^2 (with effects)
+dt/T_m as in SimpleFlight; :mod:`sfdeploy.vehicle.motor_response`) -> rotor thrust
+f_i = k_f omega_i^2 and the rotor wrench (:mod:`sfdeploy.vehicle.rotors`), with effects
 -> rigid body integrated with ``physics_substeps`` semi-implicit Euler steps.
 
 Inputs are what the firmware receives: the collective thrust command as a
@@ -41,6 +42,8 @@ from ..frames import quat_integrate, quat_rotate, quat_rotate_inverse
 from ..types import State
 from ..vehicle import VehicleModel
 from ..effects import Effect, EffectInputs, apply_effects, command_delay, force_effects, make_effect, modelled_voltage
+from ..vehicle.motor_response import lag_factor, lag_step, steady_rotor_speed
+from ..vehicle.rotors import RotorWrench, rotor_thrust
 from .rate_control import make_rate_controller
 
 PARAMS = ("mass", "inertia", "k_f", "motor_tau_up", "motor_tau_down")
@@ -93,13 +96,8 @@ class Simulator:
         B = batch_size
         kw = {"device": self.device, "dtype": dtype}
 
-        # vehicle constants, component-major. (6, 4) maps from per-motor thrust and from omega^2 to the body
-        # wrench (torque roll y_i f_i, pitch -x_i f_i, yaw drag moment; then force (0, 0, sum f_i))
-        pos = vehicle.rotor_positions(dtype).to(self.device)
-        dirs = torch.tensor(vehicle.rotor_directions, **kw)
-        zeros, ones = torch.zeros(4, **kw), torch.ones(4, **kw)
-        self._thrust_to_wrench = torch.stack((pos[:, 1], -pos[:, 0], zeros, zeros, zeros, ones))
-        self._omega2_to_wrench = torch.stack((zeros, zeros, -vehicle.k_m * dirs, zeros, zeros, zeros))
+        # vehicle constants, component-major
+        self._wrench = RotorWrench(vehicle.geometry, dtype, self.device)
         self._gravity = torch.tensor([[0.0], [0.0], [-vehicle.gravity]], **kw)
         self._ground_floor = torch.tensor([[-math.inf], [-math.inf], [0.0]], **kw)
         self._zero = torch.zeros((), **kw)
@@ -146,8 +144,8 @@ class Simulator:
         self._inertia_inv = torch.linalg.inv(self.inertia)  # (B, 3, 3)
         self._inv_mass = (1.0 / self.mass).unsqueeze(0)  # (1, B)
         self._k_f_row = self.k_f.unsqueeze(0)
-        self._alpha_up = (self.dt_rate / self.motor_tau_up).clamp(max=1.0).unsqueeze(0)
-        self._alpha_down = (self.dt_rate / self.motor_tau_down).clamp(max=1.0).unsqueeze(0)
+        self._alpha_up = lag_factor(self.dt_rate, self.motor_tau_up).unsqueeze(0)
+        self._alpha_down = lag_factor(self.dt_rate, self.motor_tau_down).unsqueeze(0)
         self._symmetric_motors = bool((self.motor_tau_up == self.motor_tau_down).all())
         if getattr(self, "_compiled", None) is not None:
             self._compiled.last = None  # the configuration may have changed
@@ -236,12 +234,8 @@ class Simulator:
         for _ in range(self.rate_ticks):
             motors, ctrl_state = self.controller(ctrl_state, thrust_cmd, rate_sp, w.T, self.dt_rate)
             motors = motors.T.contiguous()  # component-major whatever the controller's layout
-            target = torch.sqrt(self.vehicle.thrust_map.thrust(motors, vbat) * self._inv_k_f_nominal)
-            if self._symmetric_motors:
-                alpha = self._alpha_up
-            else:
-                alpha = torch.where(target >= rotor, self._alpha_up, self._alpha_down)
-            rotor = torch.lerp(rotor, target, alpha)
+            target = steady_rotor_speed(self.vehicle.thrust_map, motors, vbat, self._inv_k_f_nominal)
+            rotor = lag_step(rotor, target, self._alpha_up, None if self._symmetric_motors else self._alpha_down)
             for _ in range(self.physics_substeps):
                 p, q, v, w, vbat, specific_force = self._rigid_body(p, q, v, w, rotor, vbat, t)
             t = t + self._dt_rate
@@ -254,9 +248,7 @@ class Simulator:
 
     def _rigid_body(self, p, q, v, w, rotor, vbat, t):
         """Forces and torques of the current rotor speeds, then one semi-implicit Euler step of ``self._h`` s."""
-        omega2 = rotor * rotor
-        thrust = self._k_f_row * omega2  # (4, B) N
-        drag = self._omega2_to_wrench @ omega2
+        omega2, thrust = rotor_thrust(rotor, self._k_f_row)  # (4, B) (rad/s)^2 and N
         if self._force_effects:
             x = self._effect_inputs(p, q, v, w, rotor, vbat, t, thrust)
             if (modelled := modelled_voltage(self._force_effects, x)) is not None:
@@ -264,7 +256,7 @@ class Simulator:
             force_body, force_world, thrust, torque_effects = (
                 y.T for y in apply_effects(self._force_effects, x, thrust.T, torch.zeros_like(x.w)))
         # body torque, then the specific force in the body frame: thrust along +z plus effect forces
-        torque, f_body = torch.addmm(drag, self._thrust_to_wrench, thrust).split_with_sizes((3, 3))
+        torque, f_body = self._wrench(thrust, omega2)
         if self._force_effects:
             torque = torque + torque_effects
             f_body = f_body + force_body + quat_rotate_inverse(q, force_world, dim=0)

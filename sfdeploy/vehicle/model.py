@@ -19,8 +19,9 @@ import yaml
 
 from ..errors import InputError
 from ..input_files import load_yaml
-from ..units import GRAVITY, deg_to_rad
+from ..units import GRAVITY
 from ..validation import check_keys, number, short, text, vector
+from .rotors import RotorGeometry
 from .thrust_map import ThrustMap
 
 PLATFORM_OF_RATE_CONTROLLER = {"crazyflie_pid": "crazyflie", "px4_rate": "px4"}  # the flight stack a model is for
@@ -106,11 +107,10 @@ class VehicleModel:
         """m g in N."""
         return self.mass * GRAVITY
 
-    def rotor_positions(self, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-        """(4, 3) rotor hub positions in the body frame FLU, m."""
-        a = deg_to_rad(torch.tensor(self.rotor_angles_deg, dtype=torch.float64))
-        pos = torch.stack((torch.cos(a), torch.sin(a), torch.zeros_like(a)), dim=-1) * self.arm_length
-        return pos.to(dtype)
+    @property
+    def geometry(self) -> RotorGeometry:
+        """Where the rotors sit and how they spin (positions, wrench and mixer matrices)."""
+        return RotorGeometry.of(self)
 
     def inertia_tensor(self, dtype: torch.dtype = torch.float32) -> torch.Tensor:
         """(3, 3) inertia in kg m^2, body frame."""
