@@ -125,7 +125,8 @@ def measured_from_log(log: FlightLog, vehicle: VehicleModel, name: str | None = 
     q = log.stack("qw", "qx", "qy", "qz").astype(np.float64)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w = log.stack("wx", "wy", "wz").astype(np.float64)
-    order = _motor_order(log.meta, vehicle, name)
+    order = match_rotor_order(log.meta.get("rotor_angles_deg"), vehicle.geometry, log.meta.get("rotor_directions"),
+                              what=f"flight log {name}")
     if order != [0, 1, 2, 3]:
         notes.append(f"motor columns reordered to the vehicle's rotors: log motor {', '.join(str(i + 1) for i in order)}")
     rpm = _columns(log, ("rpm1", "rpm2", "rpm3", "rpm4"))
@@ -166,14 +167,6 @@ def measured_from_log(log: FlightLog, vehicle: VehicleModel, name: str | None = 
     return Measured(t=t, p=p, v=v, q=q, w=w, rotor_speed=None if rpm is None else rpm_to_rad_s(rpm),
                     motors=motors, vbat=vbat, force=force, torque=torque, force_source=source, valid=valid,
                     name=name, meta=dict(log.meta), notes=notes)
-
-
-def _motor_order(meta: dict, vehicle: VehicleModel, name: str) -> list[int]:
-    """For each vehicle rotor, the log motor at the same angle (the vehicle's order if the log does not say)."""
-    angles = meta.get("rotor_angles_deg")
-    if angles is None:
-        return [0, 1, 2, 3]
-    return match_rotor_order(angles, vehicle.geometry, meta.get("rotor_directions"), what=f"flight log {name}")
 
 
 def _repair_rpm(rpm: np.ndarray, motors: np.ndarray, t: np.ndarray, vehicle: VehicleModel,
