@@ -3,26 +3,18 @@
 The firmware logs ``motor.m1..m4`` / ``rpm.m1..m4`` in its own order (M1 front-right,
 M2 back-right, M3 back-left, M4 front-left: ``logs.usd.CRAZYFLIE_MOTOR_ANGLES_DEG``); flight
 logs and the simulator use the vehicle file's rotor order (``rotor_angles_deg``). Rotors are
-matched by their angle around the body.
+matched by their angle around the body and their spin (:func:`sfdeploy.vehicle.rotors.match_rotor_order`).
 """
 
 from __future__ import annotations
 
-import math
-
-from ..logs.usd import CRAZYFLIE_MOTOR_ANGLES_DEG
+from ..logs.usd import CRAZYFLIE_MOTOR_ANGLES_DEG, CRAZYFLIE_MOTOR_DIRECTIONS
 from ..vehicle import VehicleModel
-
-MATCH_TOLERANCE_DEG = 10.0
+from ..vehicle.rotors import inverse_order, match_rotor_order
 
 
 def firmware_to_vehicle_rotors(vehicle: VehicleModel) -> list[int]:
-    """``order[j]`` = the vehicle rotor index of firmware motor M(j+1); identity if the layouts do not match."""
-    order = []
-    for fw_angle in CRAZYFLIE_MOTOR_ANGLES_DEG:
-        gaps = [abs(math.remainder(a - fw_angle, 360.0)) for a in vehicle.rotor_angles_deg]
-        best = min(range(len(gaps)), key=gaps.__getitem__)
-        if gaps[best] > MATCH_TOLERANCE_DEG or best in order:
-            return list(range(len(CRAZYFLIE_MOTOR_ANGLES_DEG)))
-        order.append(best)
-    return order
+    """``order[j]`` = the vehicle rotor index of firmware motor M(j+1). Raises
+    :class:`~sfdeploy.errors.InputError` if the vehicle's rotors do not sit and spin as the firmware's motors."""
+    return inverse_order(match_rotor_order(CRAZYFLIE_MOTOR_ANGLES_DEG, vehicle.geometry, CRAZYFLIE_MOTOR_DIRECTIONS,
+                                           what=f"the Crazyflie firmware's motors M1..M4 on vehicle {vehicle.name!r}"))

@@ -25,8 +25,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..logs import FlightLog
-from ..units import GRAVITY, rpm_to_rad_s
+from ..units import GRAVITY, deg_to_rad, rpm_to_rad_s, seconds_to_milliseconds
 from ..vehicle import VehicleModel
+from ..vehicle.rotors import RotorGeometry, inverse_order, match_rotor_order
 from .fit import linear_fit, savgol_smooth_and_derivative
 from .report import FitReport, FitValue
 
@@ -47,33 +48,35 @@ ALIGN_SHIFTS_S = np.arange(-0.02, 0.0401, 0.002)
 
 
 @dataclass(frozen=True)
-class Geometry:
-    """Rotor positions (4, 3) m body FLU, spin directions (+1 CCW from above) and k_m / k_f (m)."""
+class LogGeometry:
+    """The vehicle's rotors numbered as the log numbers its motors, and what the report says of it."""
 
-    positions: np.ndarray
-    directions: np.ndarray
-    km_over_kf: float
+    rotors: RotorGeometry
+    k_f: float  # N/(rad/s)^2, the vehicle's: with k_m it sets the drag moment per newton of thrust
     description: str
 
-    def torque_matrix(self) -> np.ndarray:
-        """(4, 3): per-motor thrust f_i (N) -> body torque (N m)."""
-        x, y = self.positions[:, 0], self.positions[:, 1]
-        return np.stack((y, -x, -self.directions * self.km_over_kf), axis=-1)
+    @property
+    def km_over_kf(self) -> float:
+        """k_m / k_f (m): the yaw drag moment per newton of rotor thrust."""
+        return self.rotors.k_m / self.k_f
+
+    def torque_per_thrust(self) -> np.ndarray:
+        """(4, 3): per-motor thrust f_i (N) -> body torque (N m), the yaw drag moment taken as k_m/k_f f_i."""
+        return self.rotors.effectiveness(self.k_f)[:3].T.numpy()
 
 
-def geometry_for(log: FlightLog, vehicle: VehicleModel) -> Geometry:
-    """The rotor layout of the log's motor numbering: the log's own (``meta['rotor_angles_deg']``, as a
-    Crazyflie uSD log records the firmware order) with the vehicle's arm and k_m/k_f, else the vehicle's."""
+def geometry_for(log: FlightLog, vehicle: VehicleModel, where: str) -> LogGeometry:
+    """The vehicle's rotor layout in the log's motor numbering: matched by angle and spin when the log says
+    where its motors sit (``meta['rotor_angles_deg']``, as a Crazyflie uSD log records the firmware order),
+    else the vehicle's own numbering."""
     angles = log.meta.get("rotor_angles_deg")
-    dirs = log.meta.get("rotor_directions")
-    if angles is not None and dirs is not None:
+    order = match_rotor_order(angles, vehicle.geometry, log.meta.get("rotor_directions"), what=where)
+    if angles is not None:
         desc = f"{log.meta.get('motor_order', 'log')} motor order, arm {vehicle.arm_length} m from {vehicle.name}"
     else:
-        angles, dirs, desc = vehicle.rotor_angles_deg, vehicle.rotor_directions, f"rotor layout of {vehicle.name}"
-    a = np.deg2rad(np.asarray(angles, dtype=np.float64))
-    pos = np.stack((np.cos(a), np.sin(a), np.zeros_like(a)), axis=-1) * vehicle.arm_length
-    return Geometry(pos, np.asarray(dirs, dtype=np.float64), vehicle.k_m / vehicle.k_f,
-                    desc + f", k_m/k_f {vehicle.k_m / vehicle.k_f:.4g} m")
+        desc = f"rotor layout of {vehicle.name}"
+    return LogGeometry(vehicle.geometry.permuted(inverse_order(order)), vehicle.k_f,
+                       desc + f", k_m/k_f {vehicle.k_m / vehicle.k_f:.4g} m")
 
 
 @dataclass
@@ -149,7 +152,7 @@ def _repair_dead_rotors(s: _Series, flying: np.ndarray, dead: list[int], delay: 
     for i in dead:
         s.omega[:, i] = np.sqrt(np.clip(p[0] + p[1] * cmd[:, i] + p[2] * cmd[:, i] ** 2, 0.0, None))
     rep.notes.append(f"{names} read zero in flight (dead RPM sensor): its speed is taken from its motor command, "
-                     f"delayed {delay * 1000:.0f} ms, through the command -> speed map of the other motors")
+                     f"delayed {seconds_to_milliseconds(delay):.0f} ms, through the command -> speed map of the other motors")
 
 
 def fit_flight(log: FlightLog, mass: float, vehicle: VehicleModel, inertia: str = "diagonal",
@@ -160,7 +163,7 @@ def fit_flight(log: FlightLog, mass: float, vehicle: VehicleModel, inertia: str 
         raise InputError(f"--inertia {inertia!r}: expected diagonal or full")
     where = f"flight log {source}"
     s = _uniform(log, where)
-    geo = geometry_for(log, vehicle)
+    geo = geometry_for(log, vehicle, where)
     rep = FitReport(title=f"calibrate flight — {source}", source=source, method="flight log")
     rep.notes.append(f"geometry: {geo.description}")
     peak = np.nanpercentile(s.omega.max(axis=1), 99)
@@ -179,7 +182,7 @@ def fit_flight(log: FlightLog, mass: float, vehicle: VehicleModel, inertia: str 
     # -- thrust coefficient ---------------------------------------------------------
     _, vz_dot = savgol_smooth_and_derivative(s.vz, s.dt, SMOOTH_WINDOW_S)
     w2_s, _ = savgol_smooth_and_derivative(w2sum, s.dt, SMOOTH_WINDOW_S)
-    level = airborne & (s.rzz > np.cos(np.deg2rad(MAX_TILT_DEG)))
+    level = airborne & (s.rzz > np.cos(deg_to_rad(MAX_TILT_DEG)))
     rep.counts["near-level airborne (thrust fit)"] = int(level.sum())
     kf_fit = linear_fit((s.rzz * w2_s)[level, None], (vz_dot + GRAVITY)[level], autocorrelated=True,
                         what="thrust coefficient")
@@ -222,7 +225,7 @@ def _fit_delay(rep: FitReport, s: _Series, airborne: np.ndarray, motors: list[in
         best.append(shifts[int(np.argmin(sse))] * s.dt)
     best = np.asarray(best)
     std = float(np.std(best, ddof=1) / np.sqrt(len(best))) if np.ptp(best) > 0 else s.dt / np.sqrt(12)
-    per = ", ".join(f"m{i + 1} {b * 1000:.0f}" for i, b in zip(motors, best))
+    per = ", ".join(f"m{i + 1} {seconds_to_milliseconds(b):.0f}" for i, b in zip(motors, best))
     rep.add(FitValue("motor delay (command -> rotor speed)", float(best.mean()), std, "s", None, "",
                      method="flight: shift of force-from-command against force-from-rpm",
                      note=f"{per} ms; includes the lag"))
@@ -247,9 +250,10 @@ def _high_pass(x: np.ndarray, dt: float) -> np.ndarray:
     return x - savgol_filter(x, n, 1, axis=0, mode="interp")
 
 
-def _fit_inertia(rep: FitReport, s: _Series, airborne: np.ndarray, geo: Geometry, k_f: float, kind: str) -> None:
+def _fit_inertia(rep: FitReport, s: _Series, airborne: np.ndarray, geo: LogGeometry, k_f: float, kind: str
+                 ) -> None:
     w_s, w_dot = savgol_smooth_and_derivative(s.w, s.dt, SMOOTH_WINDOW_S)
-    tau_raw = (k_f * s.omega**2) @ geo.torque_matrix()
+    tau_raw = (k_f * s.omega**2) @ geo.torque_per_thrust()
     tau_s, _ = savgol_smooth_and_derivative(tau_raw, s.dt, SMOOTH_WINDOW_S)
     basis = _inertia_basis(kind == "full")
     # regressors on the whole grid, high-passed like the torque: slow unmodelled moments drop out
