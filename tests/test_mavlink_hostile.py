@@ -149,7 +149,7 @@ def test_nan_commands_and_garbage_are_counted_and_px4_sim_keeps_answering(air):
         for _, raw in crafted:
             companion.sock.sendto(raw, companion.px4)
             companion.barrier()
-        assert peer.failure() is None and peer.status()["armed"] is False
+        assert peer.failure is None and peer.status()["armed"] is False
         expected = {kind: sum(k == kind for k, _ in crafted) for kind, _ in crafted}
         assert dict(peer.worker.rejected) == expected, peer.worker.last_rejected
         peer.report_rejections()  # the first of each kind, with its own reason

@@ -12,6 +12,7 @@ from rich.console import Console
 from ..effects import EFFECTS, parse_effects_spec
 from ..errors import InputError
 from ..paths import DEFAULT_POLICY, DEFAULT_VEHICLE, resolve
+from ..sim.peer import FaultConfig
 from ..vehicle import VehicleModel, load_vehicle
 
 console = Console(stderr=False, highlight=False)
@@ -45,6 +46,22 @@ def add_effects_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--effects", default="", metavar="SPEC",
                    help=f"physical effects to switch on, e.g. rotor_drag:k_d=2e-6,ground_effect "
                         f"(effects: {', '.join(EFFECTS)})")
+
+
+def add_fault_args(p: argparse.ArgumentParser) -> None:
+    """The simulated peers' injected link faults (sfdeploy.sim.peer.FaultConfig), times from take-off."""
+    p.add_argument("--loss", type=float, default=0.0, help="probability of losing each stream packet (e.g. 0.05)")
+    p.add_argument("--outage-at", type=float, default=None, metavar="S", help="start of a total link outage, s")
+    p.add_argument("--outage-for", type=float, default=0.0, metavar="S", help="length of the outage, s")
+    p.add_argument("--delay-ms", type=float, default=0.0, help="added one-way delay, ms")
+    p.add_argument("--die-at", type=float, default=None, metavar="S", help="the vehicle dies (goes silent) at S s")
+    p.add_argument("--vbat", type=float, default=None, metavar="V", help="report this battery voltage (broken sensor)")
+    p.add_argument("--vbat-at", type=float, default=None, metavar="S", help="with --vbat: from S s on (default: from boot)")
+
+
+def faults_from_args(args: argparse.Namespace) -> FaultConfig:
+    return FaultConfig(loss=args.loss, outage_at=args.outage_at, outage_for=args.outage_for, delay_ms=args.delay_ms,
+                       die_at=args.die_at, vbat=args.vbat, vbat_at=args.vbat_at)
 
 
 def vehicle_from_args(path: str) -> VehicleModel:

@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
 from ..paths import CALIBRATION_DIR
-from .common import add_effects_arg, console, effects_from_args, vehicle_from_args
+from .common import add_effects_arg, add_fault_args, console, effects_from_args, faults_from_args, vehicle_from_args
 
 AIR_VEHICLE = CALIBRATION_DIR / "air.yaml"
 
@@ -17,7 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("px4-sim", help="run a simulated PX4 (MAVLink over UDP) for 'fly --link mavlink:...'",
                        description="A simulated PX4 that sends to the companion computer's port as PX4 SITL does "
                                    "(fly it with: sfdeploy fly --link mavlink:udpin:127.0.0.1:PORT ...). It runs "
-                                   "until Ctrl-C or --duration and prints what happens.")
+                                   "until Ctrl-C or --duration and prints what happens. Fault times count from "
+                                   "take-off (the first setpoint with thrust while armed).")
     p.add_argument("--port", type=int, default=14540, help="the companion computer's UDP port (default 14540)")
     p.add_argument("--host", default="127.0.0.1", help="the companion computer's address (default 127.0.0.1)")
     p.add_argument("--vehicle", default=str(AIR_VEHICLE), help="vehicle model YAML (default: calibration/air.yaml)")
@@ -36,7 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rate-hz", type=float, default=None, help="PX4 rate-controller rate (default: the vehicle's)")
     p.add_argument("--compile", action="store_true",
                    help="compile the simulator's control period (slow start, minutes; then far less CPU per step)")
-    p.add_argument("--seed", type=int, default=0, help="seed of simulator noise")
+    add_fault_args(p)
+    p.add_argument("--seed", type=int, default=0, help="seed of the loss process and simulator noise")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     p.add_argument("--mavlink-key", default=None, metavar="PASSPHRASE",
                    help="MAVLink 2 signing: sign everything and drop unsigned or badly signed messages (the key is "
@@ -60,52 +61,40 @@ def run(args: argparse.Namespace) -> int:
                           offboard_stream_required=args.offboard_stream_required, velocity_frame=args.velocity_frame,
                           odometry=not args.no_odometry)
     sys.setswitchinterval(0.0005)  # let the MAVLink thread in promptly beside the simulator thread
+    faults = faults_from_args(args)
     peer = Px4SimPeer(vehicle, f"udpout:{args.host}:{args.port}", config, effects=effects_from_args(args.effects, vehicle),
                       seed=args.seed, rate_hz=args.rate_hz, compile=args.compile,
-                      key=None if args.mavlink_key is None else signing_key(args.mavlink_key))
+                      key=None if args.mavlink_key is None else signing_key(args.mavlink_key), faults=faults)
     if not args.json:
         console.print(f"px4-sim: {vehicle.name} sending to udp {args.host}:{args.port}; COM_OF_LOSS_T "
                       f"{config.offboard_loss_timeout:g} s -> {config.offboard_loss_action}; "
-                      f"{'signed (MAVLink 2 signing)' if peer.signed else 'unsigned'}; Ctrl-C to stop")
-    peer.start()
-    shown, last_status, last_overruns = 0, time.monotonic(), 0
-    started = time.monotonic()
-    failure = None
+                      f"{'signed (MAVLink 2 signing)' if peer.signed else 'unsigned'}; faults: {faults.describe()}; "
+                      "Ctrl-C to stop")
     try:
-        while args.duration is None or time.monotonic() - started < args.duration:
-            time.sleep(0.05)
-            peer.report_rejections()
-            shown = _print_events(peer, shown, args.json)
-            failure = peer.failure()
-            if failure is not None:
-                break
-            if not args.json and time.monotonic() - last_status >= 5.0:
-                last_status = time.monotonic()
-                s = peer.status()
-                rejected = "".join(f"  {kind} {n}" for kind, n in sorted(s["rejected"].items()))
-                console.print(f"[dim]t={s['t']:7.2f} s  {s['mode']} {'armed' if s['armed'] else 'disarmed'}  "
-                              f"z={s['position'][2]:.2f} m  setpoints {s['setpoints']}  overruns {s['overruns']}"
-                              f"{rejected}[/]", soft_wrap=True)
-                if s["overruns"] - last_overruns > 25:  # more than 5 % of the steps of the last 5 s
-                    console.print("[yellow]warning: the simulator is behind real time on this machine; a lower "
-                                  "--rate-hz (e.g. 100) costs less[/]")
-                last_overruns = s["overruns"]
+        peer.serve(args.duration, on_status=None if args.json else _print_status, status_period=5.0,
+                   on_event=_json_event if args.json else _print_event)
     except KeyboardInterrupt:
         pass
-    finally:
-        peer.stop()
-        _print_events(peer, shown, args.json)
-    if failure is not None:
-        print(f"error: px4-sim: {failure}; stopped", file=sys.stderr)
+    if peer.failure is not None:
+        print(f"error: px4-sim: {peer.failure}; stopped", file=sys.stderr)
         return 1
     return 0
 
 
-def _print_events(peer, shown: int, as_json: bool) -> int:
-    events = peer.events[shown:]
-    for t, text in events:
-        if as_json:
-            print(json.dumps({"t": t, "event": text}), flush=True)
-        else:
-            console.print(f"[{t:8.3f}] {text}")
-    return shown + len(events)
+def _print_status(peer) -> None:
+    s = peer.status()
+    rejected = "".join(f"  {kind} {n}" for kind, n in sorted(s["rejected"].items()))
+    console.print(f"[dim]t={s['t']:7.2f} s  {s['mode']} {'armed' if s['armed'] else 'disarmed'}  "
+                  f"z={s['position'][2]:.2f} m  setpoints {s['setpoints']}  overruns {s['overruns']}"
+                  f"{rejected}[/]", soft_wrap=True)
+    if peer.lagging():
+        console.print("[yellow]warning: the simulator is behind real time on this machine; a lower "
+                      "--rate-hz (e.g. 100) costs less[/]")
+
+
+def _json_event(t: float, text: str) -> None:
+    print(json.dumps({"t": t, "event": text}), flush=True)
+
+
+def _print_event(t: float, text: str) -> None:
+    console.print(f"[{t:8.3f}] {text}")

@@ -6,7 +6,8 @@ import argparse
 import sys
 
 from ..errors import InputError
-from .common import add_effects_arg, add_vehicle_arg, console, effects_from_args, vehicle_from_args
+from .common import (add_effects_arg, add_fault_args, add_vehicle_arg, console, effects_from_args, faults_from_args,
+                     vehicle_from_args)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,13 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="firmware rate loop and simulator step rate (default 500 Hz as the firmware; "
                         "100 Hz needs a fifth of the CPU on a busy host)")
     p.add_argument("--start", default="0,0,0", help="x,y,z of the vehicle on the ground, m (default 0,0,0)")
-    p.add_argument("--loss", type=float, default=0.0, help="probability of losing each stream packet (e.g. 0.05)")
-    p.add_argument("--outage-at", type=float, default=None, metavar="S", help="start of a total link outage, s")
-    p.add_argument("--outage-for", type=float, default=0.0, metavar="S", help="length of the outage, s")
-    p.add_argument("--delay-ms", type=float, default=0.0, help="added one-way delay, ms")
-    p.add_argument("--die-at", type=float, default=None, metavar="S", help="the vehicle dies (goes silent) at S s")
-    p.add_argument("--vbat", type=float, default=None, metavar="V", help="report this battery voltage (broken sensor)")
-    p.add_argument("--vbat-at", type=float, default=None, metavar="S", help="with --vbat: from S s on (default: from boot)")
+    add_fault_args(p)
     p.add_argument("--duration", type=float, default=None, metavar="S", help="exit after S s (default: run until Ctrl-C)")
     p.add_argument("--seed", type=int, default=0, help="seed of the loss process and simulator noise")
     p.add_argument("--quiet", action="store_true", help="no status lines")
@@ -56,12 +51,11 @@ def _rate(hz: float) -> float:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from ..crazyflie.sim_peer import FaultConfig, SimCrazyflie
+    from ..crazyflie.sim_peer import SimCrazyflie
 
     torch.set_num_threads(1)
     vehicle = vehicle_from_args(args.vehicle)
-    faults = FaultConfig(loss=args.loss, outage_at=args.outage_at, outage_for=args.outage_for, delay_ms=args.delay_ms,
-                         die_at=args.die_at, vbat=args.vbat, vbat_at=args.vbat_at)
+    faults = faults_from_args(args)
     peer = SimCrazyflie(vehicle, host=args.host, port=args.port, faults=faults, seed=args.seed,
                         effects=effects_from_args(args.effects, vehicle), start=_start(args.start),
                         dt=1.0 / _rate(args.rate_hz))

@@ -21,33 +21,29 @@ until that client has been silent for ``CLIENT_TIMEOUT`` s (cflib pings every 0.
 from anyone else meanwhile are dropped and counted in ``stats["foreign"]``. :meth:`SimCrazyflie.serve`
 watches its worker threads and ends with :attr:`SimCrazyflie.failure` set if one of them died.
 
-Fault injection (:class:`FaultConfig`): random loss of stream packets (log
-data out; setpoints, extpose, pings in), burst outages (everything, both
-ways), added one-way delay, a peer that dies, an overridden battery reading.
-Times are counted from take-off (the first setpoint with thrust). Request and
-reply traffic (TOCs, params, log control) is not randomly dropped: a real
-Crazyradio link resends it, cflib's UDP driver does not, and cflib waits
-forever for a lost reply.
+Fault injection and lifetime are the PX4 peer's too (:mod:`sfdeploy.sim.peer`): random loss of
+stream packets (log data out; setpoints, extpose, pings in), burst outages (everything, both
+ways), added one-way delay, a peer that dies, an overridden battery reading; times count from
+take-off (the first setpoint with thrust). Request and reply traffic (TOCs, params, log control)
+is not randomly dropped: a real Crazyradio link resends it, cflib's UDP driver does not, and cflib
+waits forever for a lost reply.
 """
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import math
-import random
 import socket
 import struct
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import torch
 
 from ..errors import InputError, LinkError
 from ..sim import Simulator
+from ..sim.peer import FaultConfig, LinkFaults, SimulatedPeer
 from ..sim.rate_control import make_rate_controller
 from ..sim.realtime import RealtimeVehicle, Snapshot
 from ..vehicle import VehicleModel
@@ -68,42 +64,6 @@ MODELLED_CONTROLLERS = {0: "auto (PID)", 1: "PID"}  # stabilizer.controller valu
 
 
 @dataclass
-class FaultConfig:
-    """Injected faults. Times in s after take-off; ``loss`` is a probability per stream packet."""
-
-    loss: float = 0.0
-    outage_at: float | None = None
-    outage_for: float = 0.0
-    delay_ms: float = 0.0
-    die_at: float | None = None
-    vbat: float | None = None  # report this battery voltage (V) instead of the simulated one...
-    vbat_at: float | None = None  # ...from this time on (None: from boot)
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.loss < 1.0:
-            raise InputError(f"--loss {self.loss}: expected a probability in [0, 1)")
-        if self.outage_for < 0 or self.delay_ms < 0:
-            raise InputError("--outage-for and --delay-ms must not be negative")
-        if (self.outage_at is None) != (self.outage_for == 0.0):
-            raise InputError("--outage-at and --outage-for go together")
-
-    def describe(self) -> str:
-        parts = []
-        if self.loss:
-            parts.append(f"loss {self.loss:.0%}")
-        if self.outage_at is not None:
-            parts.append(f"outage {self.outage_for:g} s at {self.outage_at:g} s")
-        if self.delay_ms:
-            parts.append(f"delay {self.delay_ms:g} ms")
-        if self.die_at is not None:
-            parts.append(f"dies at {self.die_at:g} s")
-        if self.vbat is not None:
-            at = "" if self.vbat_at is None else f" from {self.vbat_at:g} s"
-            parts.append(f"battery reads {self.vbat:g} V{at}")
-        return ", ".join(parts) or "none"
-
-
-@dataclass
 class _Block:
     variables: list[tuple[LogVariable, str]] = field(default_factory=list)  # (variable, fetch struct format)
     period: float = 0.0  # s
@@ -114,41 +74,7 @@ class _Block:
         return sum(struct.calcsize(fmt) for _, fmt in self.variables)
 
 
-class _DelayLine:
-    """Runs callbacks after a fixed delay, in order, on its own thread."""
-
-    def __init__(self, delay: float):
-        self.delay = delay
-        self._heap: list = []
-        self._seq = itertools.count()
-        self._cv = threading.Condition()
-        self._stopped = False
-        self._thread = threading.Thread(target=self._run, name="sfdeploy-peer-delay", daemon=True)
-        self._thread.start()
-
-    def put(self, fn: Callable[[], None]) -> None:
-        with self._cv:
-            heapq.heappush(self._heap, (time.monotonic() + self.delay, next(self._seq), fn))
-            self._cv.notify()
-
-    def _run(self) -> None:
-        while True:
-            with self._cv:
-                while not self._stopped and (not self._heap or self._heap[0][0] > time.monotonic()):
-                    self._cv.wait(None if not self._heap else max(0.0, self._heap[0][0] - time.monotonic()))
-                if self._stopped:
-                    return
-                _, _, fn = heapq.heappop(self._heap)
-            fn()
-
-    def stop(self) -> None:
-        with self._cv:
-            self._stopped = True
-            self._cv.notify()
-        self._thread.join(1.0)
-
-
-class SimCrazyflie:
+class SimCrazyflie(SimulatedPeer):
     """A simulated Crazyflie on ``udp://host:port`` (``port=0`` picks a free one; see :attr:`uri`).
 
     ``vehicle`` is the vehicle that flies; ``start`` its position on the ground (m, world).
@@ -162,6 +88,7 @@ class SimCrazyflie:
         if vehicle.platform != "crazyflie":
             raise InputError(f"--vehicle {vehicle.name}: not a Crazyflie model (rate controller "
                              f"{vehicle.rate_controller.kind}); sim-server simulates a Crazyflie")
+        super().__init__()
         self.vehicle = vehicle
         self.faults = faults or FaultConfig()
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -198,85 +125,36 @@ class SimCrazyflie:
         self._client: tuple[str, int] | None = None
         self._client_seen = 0.0  # time.monotonic() of the client's last datagram
         self.last_malformed = ""  # why the last malformed packet was dropped
-        self.failure: str | None = None  # set when a worker thread died (serve() then ends)
         self._rx_error = ""
-        self._rng = random.Random(seed)
-        self.flight_t0: float | None = None
-        self.alive = False
-        self._stop = threading.Event()
+        self._faults = LinkFaults(self.faults, seed, self.stats, self._event, self.kill)
         self._rx_thread: threading.Thread | None = None
-        self._delay: _DelayLine | None = None
-        self._die_timer: threading.Timer | None = None
         self._watchdog_seen = WatchdogState.IDLE
         self._rt_mark = (time.monotonic(), 0)
         self._t_started = 0.0
-        self._outage_seen = False
 
     # -- lifecycle ------------------------------------------------------------
     @property
     def uri(self) -> str:
         return f"udp://{self.host}:{self.port}"
 
-    def start(self) -> "SimCrazyflie":
-        self.alive = True
+    def _start_threads(self) -> None:
         self._t_started = self.uptime()
-        if self.faults.delay_ms > 0:
-            self._delay = _DelayLine(self.faults.delay_ms / 1000.0)
+        self._faults.start()
         self.rt.start()
         self._rx_thread = threading.Thread(target=self._rx_loop, name="sfdeploy-peer-rx", daemon=True)
         self._rx_thread.start()
-        return self
 
-    def stop(self) -> None:
-        """Stop all threads and close the socket (safe to call twice)."""
-        self.alive = False
-        self._stop.set()
-        if self._die_timer is not None:
-            self._die_timer.cancel()
+    def _stop_threads(self) -> None:
+        self._faults.stop()
         self.rt.stop()
         if self._rx_thread is not None and self._rx_thread is not threading.current_thread():
             self._rx_thread.join(1.0)
-        if self._delay is not None:
-            self._delay.stop()
         self._sock.close()
 
-    def kill(self) -> None:
-        """Die now, like a Crazyflie whose battery connector came off: no more packets, motors off."""
-        self._event("died")
-        self.stop()
-
-    def __enter__(self) -> "SimCrazyflie":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def serve(self, duration: float | None = None, on_status: Callable[["SimCrazyflie"], None] | None = None,
-              status_period: float = 2.0) -> None:
-        """Run until ``duration`` s have passed, the peer died, a worker thread died (:attr:`failure`), or Ctrl-C."""
-        self.start()
-        t_end = None if duration is None else time.monotonic() + duration
-        next_status = time.monotonic() + status_period
-        try:
-            while self.alive and (t_end is None or time.monotonic() < t_end):
-                self._stop.wait(min(0.1, status_period))
-                if self._check_workers():
-                    break
-                if on_status is not None and self.alive and time.monotonic() >= next_status:
-                    next_status += status_period
-                    on_status(self)
-        finally:
-            self.stop()
-
-    def _check_workers(self) -> bool:
-        """Set :attr:`failure` (and return True) if the receive or the simulator thread has died."""
-        if not self.alive or self._stop.is_set():
-            return False
+    def _worker_failure(self) -> str | None:
         if self._rx_thread is not None and not self._rx_thread.is_alive():
-            self.failure = f"the CRTP receive thread died ({self._rx_error or 'no reason recorded'})"
-        else:
-            self.failure = self.rt.death()
-        return self.failure is not None
+            return f"the CRTP receive thread died ({self._rx_error or 'no reason recorded'})"
+        return self.rt.death()
 
     def uptime(self) -> float:
         """The vehicle clock: s since the peer was created (log timestamps count in it)."""
@@ -370,35 +248,11 @@ class SimCrazyflie:
         flown = self.vehicle.with_changes(rate_controller=replace(self.vehicle.rate_controller, **gains))
         self.sim.controller = make_rate_controller(flown, self.sim.device, self.sim.dtype)
 
-    # -- faults -----------------------------------------------------------------
-    def _in_outage(self) -> bool:
-        f = self.faults
-        if f.outage_at is None or self.flight_t0 is None:
-            return False
-        dt = time.monotonic() - self.flight_t0
-        inside = f.outage_at <= dt < f.outage_at + f.outage_for
-        if inside != self._outage_seen:
-            self._outage_seen = inside
-            self._event("outage_start" if inside else "outage_end")
-        return inside
-
-    def _battery_fault(self) -> bool:
-        f = self.faults
-        if f.vbat is None:
-            return False
-        return f.vbat_at is None or (self.flight_t0 is not None and time.monotonic() - self.flight_t0 >= f.vbat_at)
-
-    def _dropped(self, stream: bool) -> bool:
-        if self._in_outage():
-            return True
-        return stream and self.faults.loss > 0 and self._rng.random() < self.faults.loss
-
     # -- sending ----------------------------------------------------------------
     def _send(self, port: int, channel: int, data: bytes, stream: bool = False) -> None:
         if self._client is None or not self.alive:
             return
-        if self._dropped(stream):
-            self.stats["dropped_out"] += 1
+        if self._faults.dropped(stream, inbound=False):
             return
         raw, addr = crtp.Packet(port, channel, data).to_bytes(), self._client
 
@@ -409,10 +263,7 @@ class SimCrazyflie:
             except OSError:
                 self.stats["tx_errors"] += 1
 
-        if self._delay is not None:
-            self._delay.put(out)
-        else:
-            out()
+        self._faults.later(out)
 
     def _console(self, text: str, once: bool = False) -> None:
         """Print ``text`` on the firmware console (port 0; cflib's ``console.receivedChar``); ``once``: only the first time."""
@@ -428,7 +279,7 @@ class SimCrazyflie:
 
     # -- receiving --------------------------------------------------------------
     def _rx_loop(self) -> None:
-        while not self._stop.is_set():
+        while not self._stopping.is_set():
             try:
                 raw, addr = self._sock.recvfrom(2048)
             except socket.timeout:
@@ -477,13 +328,9 @@ class SimCrazyflie:
             return
         pkt = crtp.Packet.from_bytes(raw)
         self.stats["rx"] += 1
-        if self._dropped(self._is_stream(pkt)):
-            self.stats["dropped_in"] += 1
+        if self._faults.dropped(self._is_stream(pkt), inbound=True):
             return
-        if self._delay is not None:
-            self._delay.put(lambda pkt=pkt: self._dispatch(pkt))
-        else:
-            self._dispatch(pkt)
+        self._faults.later(lambda: self._dispatch(pkt))
 
     @staticmethod
     def _is_stream(pkt: crtp.Packet) -> bool:
@@ -651,14 +498,7 @@ class SimCrazyflie:
                 self._took_off()
 
     def _took_off(self) -> None:
-        if self.flight_t0 is not None:
-            return
-        self.flight_t0 = time.monotonic()
-        self._event("takeoff")
-        if self.faults.die_at is not None:
-            self._die_timer = threading.Timer(self.faults.die_at, self.kill)
-            self._die_timer.daemon = True
-            self._die_timer.start()
+        self._faults.took_off()
 
     def _on_generic(self, pkt: crtp.Packet) -> None:
         kind = pkt.data[0]
@@ -755,11 +595,9 @@ class SimCrazyflie:
         fw = self._fw_rotors
         cmd, speed = snap.motor_command.tolist(), s.rotor_speed[0].tolist()
         motors = tuple(cmd[i] for i in fw)
-        vbat = float(s.vbat[0])
-        if self._battery_fault():
-            vbat = self.faults.vbat
-            if self._battery_fault_t is None:
-                self._battery_fault_t = time.monotonic()
+        vbat = self._faults.reported_vbat(float(s.vbat[0]))
+        if self._battery_fault_t is None and self._faults.battery_fault():
+            self._battery_fault_t = time.monotonic()
         return Readout(p=tuple(s.p[0].tolist()), v=tuple(s.v[0].tolist()), q=tuple(s.q[0].tolist()),
                        w=tuple(s.w[0].tolist()), specific_force=tuple(snap.specific_force.tolist()), motors=motors,
                        rotor_speed=tuple(speed[i] for i in fw), vbat=vbat, kalman_var=self.kalman.value(),

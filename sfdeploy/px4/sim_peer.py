@@ -21,10 +21,18 @@ as system 1, component 1, and answers whoever talks back. What it models (refere
   0.3 m/s, thrust at its minimum or below 70 % of hover, for 0.3 s) and the auto-disarms COM_DISARM_LAND (2 s after landing) and COM_DISARM_PRFLT (10 s armed without take-off).
 On a real vehicle t = 0 keeps the motors at idle; here it gives zero thrust.
 
+Faults and lifetime are the simulated Crazyflie's (:mod:`sfdeploy.sim.peer`): ``faults``
+(:class:`~sfdeploy.sim.peer.FaultConfig`) loses stream messages at random (the telemetry streams out,
+SET_ATTITUDE_TARGET in), cuts everything both ways during an outage, delays every message one way, kills
+the peer, or reports another battery voltage in SYS_STATUS; times count from take-off (the first setpoint
+with thrust while armed). HEARTBEAT, commands and their acknowledgements, parameters and STATUSTEXT are
+lost in an outage only (the link confirms modes and arming by the 1 Hz heartbeat). ``with peer:`` serves while the block runs; :meth:`serve`
+(what ``px4-sim`` runs) until a duration, its death, a dead thread or Ctrl-C.
+
 Input it cannot use never stops it: undecodable datagrams, commands with a non-finite parameter it
 needs (DENIED), non-finite setpoints, and with a signing key (``key``) every unsigned or badly
 signed message are dropped and counted (``worker.rejected``, reported once per kind as an event).
-:meth:`Px4SimPeer.failure` says if its MAVLink or simulator thread died (``px4-sim`` then exits 1).
+:attr:`Px4SimPeer.failure` says if its MAVLink or simulator thread died (``px4-sim`` then exits 1).
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 
 import torch
@@ -40,10 +49,10 @@ from ..control import GeometricController
 from ..errors import InputError
 from ..frames import flu_to_frd, frd_to_flu, state_enu_flu_to_ned_frd
 from ..sim import Simulator
+from ..sim.peer import FaultConfig, LinkFaults, SimulatedPeer
 from ..sim.realtime import RealtimeVehicle, Snapshot
 from ..trajectories import Trajectory
 from ..vehicle import VehicleModel
-from ..vehicle.commands import collective_thrust_to_command
 from ..vehicle.thrust_map import px4_thrust_curve, px4_thrust_curve_inverse
 from .mavlink_io import (AUTOPILOT_COMPID, AUTOPILOT_SYSID, BODY_RATE_TYPE_MASK, FORCE_ARM_DISARM, MAIN_AUTO,
                          MAIN_OFFBOARD, MODE_HOLD, MODE_LAND, MODE_OFFBOARD, SUB_LAND, SUB_LOITER, MavlinkWorker,
@@ -56,6 +65,8 @@ STREAMS = {mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_LOCAL_POSITIO
            mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
            mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE}
 DEFAULT_STREAMS = (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)  # at 1 Hz
+STREAMS_IN = {mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET}  # with STREAMS out: what random loss drops
+_LAGGING_OVERRUNS = 25  # late simulator steps between two lagging() calls that count as lagging
 _RATES_IGNORED = 0b111  # ATTITUDE_TARGET_TYPEMASK_BODY_{ROLL,PITCH,YAW}_RATE_IGNORE
 _THRUST_IGNORED = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 _MIN_STREAM_HZ = 2.0  # PX4 drops out of offboard below 2 Hz of setpoints
@@ -118,12 +129,14 @@ class _Commander:
     streams: dict[int, float] = field(default_factory=lambda: dict.fromkeys(DEFAULT_STREAMS, 1.0))
 
 
-class Px4SimPeer:
-    """The simulated PX4 (``start`` / ``stop``); ``events`` records what happened as (s since start, text)."""
+class Px4SimPeer(SimulatedPeer):
+    """The simulated PX4 (lifetime of :class:`~sfdeploy.sim.peer.SimulatedPeer`); ``events`` records what
+    happened as (s since start, text); ``stats`` counts messages: rx (in), tx (out), dropped_in, dropped_out."""
 
     def __init__(self, vehicle: VehicleModel, uri: str = "udpout:127.0.0.1:14540", config: Px4SimConfig | None = None,
                  effects: dict | None = None, seed: int = 0, rate_hz: float | None = None, compile: bool = False,
-                 key: bytes | None = None):
+                 key: bytes | None = None, faults: FaultConfig | None = None):
+        super().__init__()
         self.vehicle = vehicle
         self.config = config or Px4SimConfig()
         self.uri = uri
@@ -140,28 +153,45 @@ class Px4SimPeer:
         self._last_sent: dict[int, float] = {}
         self._peers: set[tuple[int, int]] = set()
         self.events: list[tuple[float, str]] = []
+        self.stats: Counter = Counter()
+        self.faults = faults or FaultConfig()
+        self._faults = LinkFaults(self.faults, seed, self.stats, self._event, self.kill)
+        self._overruns_seen = 0
         self.conn = open_connection(uri, AUTOPILOT_SYSID, AUTOPILOT_COMPID)
+        self._send_now = self.conn.mav.send
+        self.conn.mav.send = self._send  # every message out passes the injected faults
         if key is not None:
             setup_signing(self.conn, key)
         self.signed = key is not None
         self._rejected_seen: set[str] = set()
-        self.worker = MavlinkWorker(self.conn, self._on_message, self._on_tick, name="px4-sim-mavlink")
+        self.worker = MavlinkWorker(self.conn, self._receive, self._on_tick, name="px4-sim-mavlink")
         self.realtime = RealtimeVehicle(self.sim, self._command, on_step=self._on_step)
 
     # -- lifecycle -----------------------------------------------------------
-    def start(self) -> None:
-        self._event(f"px4-sim up: {self.vehicle.name}, sending to {self.uri}")
+    def _start_threads(self) -> None:
+        faults = "" if self.faults.describe() == "none" else f"; faults: {self.faults.describe()}"
+        self._event(f"px4-sim up: {self.vehicle.name}, sending to {self.uri}{faults}")
+        self._faults.start()
         self.worker.start()
         self.realtime.start()
 
-    def stop(self) -> None:
+    def _stop_threads(self) -> None:
+        self._faults.stop()
         self.realtime.stop()
         self.worker.stop()
         self._event(f"px4-sim stopped; input dropped: {self.worker.rejected_text() or 'none'}")
 
-    def failure(self) -> str | None:
-        """Why the MAVLink or the simulator thread ended by itself, or None while both run."""
+    def _worker_failure(self) -> str | None:
         return self.worker.death() or self.realtime.death()
+
+    def _poll(self) -> None:
+        self.report_rejections()
+
+    def lagging(self) -> bool:
+        """Whether the simulator fell behind real time (more than 25 late steps) since the previous call."""
+        overruns, seen = self.realtime.overruns, self._overruns_seen
+        self._overruns_seen = overruns
+        return overruns - seen > _LAGGING_OVERRUNS
 
     def report_rejections(self) -> None:
         """An event the first time each kind of input is rejected (the counts are in :meth:`status`)."""
@@ -207,7 +237,7 @@ class Px4SimPeer:
                 c.thrust = 0.0
                 return 0.0, (0.0, 0.0, 0.0)
             cmd = self._position_control.act(snap.state, c.target, torch.tensor([now - self._boot], dtype=torch.float64))
-            u = collective_thrust_to_command(cmd.thrust, self.vehicle, snap.state.vbat)
+            u, _ = self.realtime.stepper.firmware_command(cmd)
             c.thrust = max(float(px4_thrust_curve(u, self.thrust.thr_mdl_fac)), _THR_MIN)
             u = px4_thrust_curve_inverse(torch.tensor(c.thrust), self.thrust.thr_mdl_fac)
             return float(u), tuple(cmd.rates[0].tolist())
@@ -250,6 +280,27 @@ class Px4SimPeer:
         self.worker.call(lambda conn: self._send_streams(conn, snap))
 
     # -- I/O thread ----------------------------------------------------------
+    def _send(self, msg, force_mavlink1: bool = False) -> None:
+        """``conn.mav.send`` through the faults: lost, or sent now, or after the delay (on the I/O thread)."""
+        if self._faults.dropped(msg.get_msgId() in STREAMS, inbound=False):
+            return
+
+        def send() -> None:
+            self._send_now(msg, force_mavlink1)
+            self.stats["tx"] += 1
+
+        self._faults.later(send, via=self._on_io_thread)
+
+    def _receive(self, msg) -> None:
+        """A message in through the faults: lost, or handled now, or after the delay (on the I/O thread)."""
+        self.stats["rx"] += 1
+        if self._faults.dropped(msg.get_msgId() in STREAMS_IN, inbound=True):
+            return
+        self._faults.later(lambda: self._on_message(msg), via=self._on_io_thread)
+
+    def _on_io_thread(self, fn) -> None:
+        self.worker.call(lambda conn: fn())
+
     def _on_tick(self, now: float) -> float:
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0
@@ -288,7 +339,7 @@ class Px4SimPeer:
                 acc = flu_to_frd(snap.specific_force).tolist()
                 conn.mav.highres_imu_send(us, *acc, *w, 0.0, 0.0, 0.0, 1013.0, 0.0, 0.0, 25.0, 0b111111)
             elif m == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
-                mv = int(round(float(s.vbat[0]) * 1000.0))
+                mv = int(round(self._faults.reported_vbat(float(s.vbat[0])) * 1000.0))
                 conn.mav.sys_status_send(0, 0, 0, 0, mv, -1, -1, 0, 0, 0, 0, 0, 0)
             elif m == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
                 landed = mavlink.MAV_LANDED_STATE_ON_GROUND if self._c.landed else mavlink.MAV_LANDED_STATE_IN_AIR
@@ -335,6 +386,9 @@ class Px4SimPeer:
             c.last_setpoint = now
             c.setpoints += 1
             c.setpoint = (min(max(float(msg.thrust), 0.0), 1.0), flu)
+            flying = c.armed and c.setpoint[0] > 0.0
+        if flying:
+            self._faults.took_off()
 
     def _stream_time(self, now: float) -> float:
         """For how long setpoints have streamed at > 2 Hz until now (0 if the stream is not live)."""

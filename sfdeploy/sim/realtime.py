@@ -4,14 +4,14 @@ The simulated peers (the CRTP Crazyflie behind ``sfdeploy sim-server`` and the
 MAVLink PX4 behind ``sfdeploy px4-sim``) run one of these: every ``dt`` seconds
 of wall-clock time the thread asks ``command_fn(t)`` for the firmware-level
 command (collective command fraction, body-rate setpoint in rad/s FLU), steps
-the simulator and publishes a snapshot. The protocol side reads snapshots and
-feeds commands without touching the simulator.
+the simulator through the stepping core (:class:`~sfdeploy.sim.stepping.Stepper`, paced by its
+:class:`~sfdeploy.sim.stepping.Pacer`) and publishes a snapshot. The protocol side reads snapshots
+and feeds commands without touching the simulator.
 """
 
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,6 +19,7 @@ import torch
 
 from ..types import State
 from .simulator import Simulator
+from .stepping import Pacer, Stepper
 
 CommandFn = Callable[[float], "tuple[float, tuple[float, float, float]] | None"]
 """``command_fn(sim_time_s) -> (thrust command fraction, (wx, wy, wz) rad/s)``, or None for motors off."""
@@ -41,14 +42,20 @@ class RealtimeVehicle:
         if sim.batch_size != 1:
             raise ValueError("RealtimeVehicle runs a batch of one")
         self.sim = sim
+        self.stepper = Stepper(sim)
         self.command_fn = command_fn
         self.on_step = on_step
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._pacer = Pacer(sim.dt, self._stop)
         self._thread: threading.Thread | None = None
         self._snapshot = self._take()
-        self.overruns = 0  # steps that started late by more than one period
         self.error: BaseException | None = None  # what ended the thread, if an exception did
+
+    @property
+    def overruns(self) -> int:
+        """Steps that started late by more than one period."""
+        return self._pacer.overruns
 
     def death(self) -> str | None:
         """Why the stepping thread ended by itself (None while it runs, before :meth:`start` and after :meth:`stop`)."""
@@ -82,26 +89,16 @@ class RealtimeVehicle:
             self.error = e
 
     def _step_forever(self) -> None:
-        dt = self.sim.dt
-        off = torch.zeros(1), torch.zeros(1, 3)
-        next_t = time.perf_counter()
+        self._pacer.restart()
         while not self._stop.is_set():
             cmd = self.command_fn(float(self.sim.t[0]))
             if cmd is None:
-                thrust, rates = off
-                self.sim.reset_rate_controller()
+                self.stepper.step_motors_off()
             else:
-                thrust, rates = torch.tensor([cmd[0]]), torch.tensor([cmd[1]])
-            self.sim.step(thrust, rates)
+                self.stepper.step_firmware(torch.tensor([cmd[0]]), torch.tensor([cmd[1]]))
             snap = self._take()
             with self._lock:
                 self._snapshot = snap
             if self.on_step is not None:
                 self.on_step(snap)
-            next_t += dt
-            slack = next_t - time.perf_counter()
-            if slack > 0:
-                self._stop.wait(slack)
-            elif slack < -dt:
-                self.overruns += 1
-                next_t = time.perf_counter()
+            self._pacer.wait()

@@ -106,6 +106,10 @@ class Pacer:
         self.overruns = 0
         self._next = time.perf_counter()
 
+    def restart(self) -> None:
+        """Count the next tick from now."""
+        self._next = time.perf_counter()
+
     def wait(self) -> None:
         """Sleep until the next tick is due."""
         self._next += self.period
