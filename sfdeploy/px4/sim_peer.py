@@ -51,6 +51,7 @@ from ..frames import flu_to_frd, frd_to_flu, state_enu_flu_to_ned_frd
 from ..sim import Simulator
 from ..sim.peer import FaultConfig, LinkFaults, SimulatedPeer
 from ..sim.realtime import RealtimeVehicle, Snapshot
+from ..sim.stepping import Stepper
 from ..trajectories import Trajectory
 from ..vehicle import VehicleModel
 from ..vehicle.thrust_map import px4_thrust_curve, px4_thrust_curve_inverse
@@ -143,7 +144,7 @@ class Px4SimPeer(SimulatedPeer):
         self.thrust = px4_thrust_for(vehicle)
         self.sim = Simulator(vehicle, 1, effects=effects, seed=seed, rate_hz=rate_hz, compile=compile)
         if compile:  # compile now, before the wall clock runs
-            self.sim.step(torch.zeros(1), torch.zeros(1, 3))
+            Stepper(self.sim).step_motors_off()
         self.sim.reset(p=torch.zeros(1, 3), hover=False)
         self._position_control = GeometricController(vehicle)
         self._lock = threading.Lock()

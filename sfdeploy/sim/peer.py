@@ -207,7 +207,7 @@ class SimulatedPeer(abc.ABC):
     @abc.abstractmethod
     def _event(self, text: str) -> None: ...
 
-    def start(self):
+    def start(self) -> SimulatedPeer:
         """Start serving (returns the peer)."""
         self.alive = True
         self._start_threads()
@@ -227,7 +227,7 @@ class SimulatedPeer(abc.ABC):
         self._event("died")
         self.stop()
 
-    def __enter__(self):
+    def __enter__(self) -> SimulatedPeer:
         return self.start()
 
     def __exit__(self, *exc) -> None:
