@@ -1,5 +1,6 @@
 """Shared fixtures: the SimpleFlight vehicle, the released policy bundle, paths to reference data."""
 
+import signal
 from pathlib import Path
 
 import pytest
@@ -24,6 +25,17 @@ def pytest_report_header(config) -> str:
     """Which kernels and how many threads torch runs (.ci/run's second pass pins ATEN_CPU_CAPABILITY=avx2)."""
     return (f"torch {torch.__version__}: {torch.backends.cpu.get_cpu_capability()} kernels, "
             f"{torch.get_num_threads()} thread(s) in the test process")
+
+
+@pytest.fixture(autouse=True)
+def _signal_handlers_unchanged():
+    """No test leaves a stop-signal handler installed: a later Ctrl-C test would then fly on ("plan
+    complete") under a handler that only records the signal."""
+    stop_signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    before = {s: signal.getsignal(s) for s in stop_signals}
+    yield
+    after = {s: signal.getsignal(s) for s in stop_signals}
+    assert after == before, f"the test left signal handlers changed: {before} -> {after}"
 
 
 @pytest.fixture(scope="session")

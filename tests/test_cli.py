@@ -32,6 +32,9 @@ def test_fly_figure8_json(tmp_path):
     assert res["med_xy_m"] == res["med_m"] and res["med_xy_m"] <= res["med_3d_m"] < 0.05
     assert 0.005 < res["z_mean_m"] < 0.035 and abs(res["z_mean_m"]) <= res["z_max_m"]  # released: ~1.9 cm high
     assert Path(res["log"]).is_file() and Path(res["plot"]).is_file()
+    from sfdeploy.logs import read_flight_log
+
+    assert read_flight_log(res["log"]).meta["torch_threads"] == 1  # the loop ran on one torch thread
 
 
 def test_fly_table_says_where_files_are(tmp_path):

@@ -134,3 +134,28 @@ def test_battery_check_reads_the_state_voltage(vehicle):
                       extras={"vbat": 4.0})
     with pytest.raises(SafetyStop, match=r"implausible battery reading 0.00 V"):
         monitor.check_state(bad, 0.01)
+
+
+def test_a_stop_signal_in_the_last_period_stops_the_flight(tmp_path, vehicle):
+    """A signal that arrives while the last period runs is acted on: the flight is not reported complete."""
+    import signal
+
+    from sfdeploy.flight.interrupts import StopSignals
+
+    traj = make_trajectory("figure8", "normal", laps=0.05)
+    steps = []
+
+    class SignalsInTheLastPeriod(GeometricController):
+        def act(self, state, plan, t):
+            steps.append(float(t[0]))
+            if len(steps) == int(np.ceil(plan.duration / 0.01 - 1e-9)):
+                signal.raise_signal(signal.SIGTERM)
+            return super().act(state, plan, t)
+
+    with StopSignals() as stops:
+        s = fly(SimLink(vehicle), SignalsInTheLastPeriod(vehicle), traj, FlyOptions(out_dir=tmp_path, name="last"),
+                SafetyConfig(), {}, stops=stops)
+    n = int(np.ceil(traj.duration / 0.01 - 1e-9))
+    assert len(steps) == s.result.steps == n > 10  # the signal came in the last period
+    assert not s.result.completed and "SIGTERM" in s.result.reason and s.result.stop_signal == signal.SIGTERM
+    assert read_flight_log(s.log_path).meta["summary"]["signals"] == ["SIGTERM"]

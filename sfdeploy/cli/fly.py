@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+import torch
 from rich.table import Table
 
 from ..flight.interrupts import StopSignals
@@ -16,6 +17,7 @@ from ..flight.session import FlyOptions, fly
 from ..links import open_link
 from ..metrics import flight_errors
 from ..paths import DEFAULT_VEHICLE, resolve
+from ..threads import torch_threads
 from ..trajectories import TRAJECTORIES, make_trajectory
 from .common import (add_controller_args, add_effects_arg, add_vehicle_arg, console, controller_from_args,
                      effects_from_args, fmt_m, print_json, vehicle_from_args)
@@ -104,7 +106,12 @@ def run(args: argparse.Namespace) -> int:
         console.print(retargeted.line(), soft_wrap=True)
     status = _Status(enabled=link.realtime and not args.json)
     started = time.perf_counter()
-    with StopSignals() as stops:  # SIGTERM and SIGHUP stop the flight as Ctrl-C does
+    # SIGTERM and SIGHUP stop the flight as Ctrl-C does. A policy at batch 1 runs on one torch thread: at the
+    # default 2, the OpenMP workers spin after every period and a 17 s figure-eight over UDP took 9.9 s of CPU,
+    # missed 57 deadlines and had a latency p99 of 18.6 ms (3.5 s, none and 1.5 ms on one thread); under
+    # SCHED_FIFO the spinning also spends the kernel's real-time budget and stalls the simulated peer.
+    with StopSignals() as stops, torch_threads(1):
+        meta["torch_threads"] = torch.get_num_threads()
         summary = fly(link, controller, track, options, safety, meta, on_tick=status.tick, stops=stops)
     wall = time.perf_counter() - started
     res, m = summary.result, summary.metrics

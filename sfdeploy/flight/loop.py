@@ -127,6 +127,8 @@ def run_flight(link: Link, controller: Controller, plan: FlightPlan, writer: Fli
                     time.sleep(slack)
                 else:
                     stats.deadline_misses += 1
+        if stops is not None:
+            stops.check()  # a signal during the last period stops the flight too: it is not reported complete
         completed = True
     except KeyboardInterrupt as e:  # Ctrl-C, or an OperatorStop for SIGINT, SIGTERM or SIGHUP
         stop_signal, ended_by = getattr(e, "signum", signal.SIGINT), "signal"
