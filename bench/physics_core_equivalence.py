@@ -29,7 +29,7 @@ from pathlib import Path
 REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "imrclab"
 JANA00 = REFERENCE / "flights" / "jana00.usd"
 ECKART1 = REFERENCE / "thrust_stand" / "cf21_eckart1.csv"
-IGNORED = ("elapsed_s", "command", "date", "log", "plots", "source", "path", "out", "vehicle_file")
+IGNORED = ("elapsed_s", "command", "date", "log", "plots", "source", "path", "out", "vehicle_file", "title")
 
 
 def _sfdeploy(*args: str) -> dict:
@@ -89,8 +89,13 @@ def same_3_digits(a, b) -> bool:
     return f"{a:.2e}" == f"{b:.2e}" or abs(a - b) <= 5e-4 * max(abs(a), abs(b))
 
 
+def _ignored(key: str) -> bool:
+    """A key recorded before a field joined IGNORED."""
+    return any(part.split("[")[0] in IGNORED for part in key.split("."))
+
+
 def differences(before: dict, after: dict) -> list[str]:
-    keys = sorted(set(before) | set(after))
+    keys = sorted(k for k in set(before) | set(after) if not _ignored(k))
     return [f"{k}: {before.get(k, '(missing)')} -> {after.get(k, '(missing)')}" for k in keys
             if k not in before or k not in after or not same_3_digits(before[k], after[k])]
 
