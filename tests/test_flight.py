@@ -159,3 +159,57 @@ def test_a_stop_signal_in_the_last_period_stops_the_flight(tmp_path, vehicle):
     assert len(steps) == s.result.steps == n > 10  # the signal came in the last period
     assert not s.result.completed and "SIGTERM" in s.result.reason and s.result.stop_signal == signal.SIGTERM
     assert read_flight_log(s.log_path).meta["summary"]["signals"] == ["SIGTERM"]
+
+
+class _Recorded(SimLink):
+    """The simulator link, noting connect, stop and close in ``calls`` (shared with a controller)."""
+
+    def __init__(self, vehicle, calls, stop_fails=False):
+        super().__init__(vehicle)
+        self.calls, self.stop_fails = calls, stop_fails
+
+    def connect(self):
+        self.calls.append("connect")
+        super().connect()
+
+    def stop_motors(self):
+        self.calls.append("stop")
+        super().stop_motors()
+        if self.stop_fails:
+            raise RuntimeError("stop failed")
+
+    def close(self):
+        self.calls.append("close")
+
+
+def test_a_link_is_stopped_then_closed_once_however_its_with_block_ends(vehicle):
+    calls = []
+    with pytest.raises(ZeroDivisionError):
+        with _Recorded(vehicle, calls) as link:
+            with link:  # nested (the session's and the loop's): the inner exit stops, the outer finds it done
+                link.connect()
+                link.send(CTBR(torch.tensor([vehicle.weight]), torch.zeros(1, 3)))
+                1 / 0
+            assert calls == ["connect", "stop", "close"]
+    assert calls == ["connect", "stop", "close"]
+    with link:  # a new block stops and closes again
+        pass
+    assert calls[3:] == ["stop", "close"]
+    calls.clear()
+    with pytest.raises(RuntimeError, match="stop failed"):
+        with _Recorded(vehicle, calls, stop_fails=True):
+            pass
+    assert calls == ["stop", "close"]  # closed although the stop raised
+
+
+def test_the_policy_warms_up_before_the_link_connects(tmp_path, vehicle):
+    calls = []
+
+    class Warming(GeometricController):
+        def reset(self, batch_size):
+            calls.append("warm-up")
+            super().reset(batch_size)
+
+    s = fly(_Recorded(vehicle, calls), Warming(vehicle), make_trajectory("figure8", "normal", laps=0.1),
+            FlyOptions(out_dir=tmp_path, name="w", plot=False), SafetyConfig(), {})
+    assert s.result.completed and calls == ["warm-up", "connect", "stop", "close"]

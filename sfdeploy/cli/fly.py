@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     # default 2, the OpenMP workers spin after every period and a 17 s figure-eight over UDP took 9.9 s of CPU,
     # missed 57 deadlines and had a latency p99 of 18.6 ms (3.5 s, none and 1.5 ms on one thread); under
     # SCHED_FIFO the spinning also spends the kernel's real-time budget and stalls the simulated peer.
-    with StopSignals() as stops, torch_threads(1):
+    with StopSignals() as stops, torch_threads(1), link:
         meta["torch_threads"] = torch.get_num_threads()
         summary = fly(link, controller, track, options, safety, meta, on_tick=status.tick, stops=stops)
     wall = time.perf_counter() - started

@@ -5,10 +5,11 @@ check -> send -> log row. Real links are paced to the wall clock (absolute
 deadlines, so jitter does not accumulate); the in-process simulator runs as
 fast as it can. Whatever ends the flight (the plan finishing, a safety stop,
 Ctrl-C, SIGTERM or SIGHUP, a link error or any exception) the stop command goes
-out in that same period, the link is closed and the log is flushed; everything
-the loop computes before its first period (the plan's references) is inside that
-guarantee too. A stop signal (:mod:`.interrupts`) is polled at the start of every
-period, and later signals cannot interrupt the stop or the completion of the log.
+out in that same period and the link is closed (the exit of the loop's ``with link:``,
+:class:`~sfdeploy.links.base.Link`), then the log is flushed; everything the loop computes
+before its first period (the plan's references) is inside that guarantee too. A stop signal
+(:mod:`.interrupts`) is polled at the start of every period, and later signals cannot interrupt
+the stop or the completion of the log.
 """
 
 from __future__ import annotations
@@ -87,70 +88,72 @@ def run_flight(link: Link, controller: Controller, plan: FlightPlan, writer: Fli
 
     ``on_tick(step, plan_time, link, stats)`` is called after each period (live status display).
     ``stops``: the operator's stop signals, polled every period (see :mod:`.interrupts`).
+    ``connect``: warm the controller up (``controller.reset(1)``) and then connect the link here; False: the
+    caller did both, in that order (:func:`~sfdeploy.flight.session.fly`).
     """
     stats = LoopStats()
     steps = 0
     reason, completed, error, stop_signal, ended_by = "plan complete", False, None, None, "plan"
+    stop_at = time.monotonic()
     try:
-        n_steps = int(math.ceil(plan.duration / period - 1e-9))
-        times = torch.arange(n_steps, dtype=torch.float64) * period  # plan time of each period, s
-        refs = plan.position(times.unsqueeze(0))[0].tolist()  # the reference of every period, for the log
-        controller.reset(1)  # before connecting: a policy's warm-up must not delay the first setpoints
-        if connect:
-            link.connect()
-        if stops is not None:
-            stops.hold()  # from here a signal is polled at the start of the next period
-        t0 = time.perf_counter()
-        last = None
-        for k in range(n_steps):
-            if stops is not None:
-                stops.check()
-            now = time.perf_counter()
-            if last is not None:
-                stats.periods.append(now - last)
-            last = now
-            t = k * period
-            sample = link.read_state()
-            monitor.check_state(sample, now - t0)
-            cmd = controller.act(sample.state, plan, times[k:k + 1])
-            monitor.check_command(cmd)
-            link.send(cmd)
-            stats.latencies.append(time.perf_counter() - now)
-            writer.write(_row(t, sample, refs[k], cmd))
-            steps = k + 1
-            if on_tick is not None:
-                on_tick(k, t, link, stats)
-            if link.realtime:
-                deadline = t0 + (k + 1) * period
-                slack = deadline - time.perf_counter()
-                if slack > 0:
-                    time.sleep(slack)
-                else:
-                    stats.deadline_misses += 1
-        if stops is not None:
-            stops.check()  # a signal during the last period stops the flight too: it is not reported complete
-        completed = True
-    except KeyboardInterrupt as e:  # Ctrl-C, or an OperatorStop for SIGINT, SIGTERM or SIGHUP
-        stop_signal, ended_by = getattr(e, "signum", signal.SIGINT), "signal"
-        reason = stop_reason(stop_signal)
-    except SafetyStop as e:
-        reason, ended_by = f"safety stop: {e}", "safety"
-    except LinkError as e:
-        reason, ended_by = f"link error: {e}", "link"
-    except Exception as e:  # any other failure still stops the vehicle first
-        reason, ended_by = f"exception: {type(e).__name__}: {e}", "error"
-        error = e
+        with link:  # its exit sends the stop command and closes the link, in the period in which the flight ends
+            try:
+                n_steps = int(math.ceil(plan.duration / period - 1e-9))
+                times = torch.arange(n_steps, dtype=torch.float64) * period  # plan time of each period, s
+                refs = plan.position(times.unsqueeze(0))[0].tolist()  # the reference of every period, for the log
+                if connect:
+                    controller.reset(1)  # before connecting: a policy's warm-up must not delay the first setpoints
+                    link.connect()
+                if stops is not None:
+                    stops.hold()  # from here a signal is polled at the start of the next period
+                t0 = time.perf_counter()
+                last = None
+                for k in range(n_steps):
+                    if stops is not None:
+                        stops.check()
+                    now = time.perf_counter()
+                    if last is not None:
+                        stats.periods.append(now - last)
+                    last = now
+                    t = k * period
+                    sample = link.read_state()
+                    monitor.check_state(sample, now - t0)
+                    cmd = controller.act(sample.state, plan, times[k:k + 1])
+                    monitor.check_command(cmd)
+                    link.send(cmd)
+                    stats.latencies.append(time.perf_counter() - now)
+                    writer.write(_row(t, sample, refs[k], cmd))
+                    steps = k + 1
+                    if on_tick is not None:
+                        on_tick(k, t, link, stats)
+                    if link.realtime:
+                        deadline = t0 + (k + 1) * period
+                        slack = deadline - time.perf_counter()
+                        if slack > 0:
+                            time.sleep(slack)
+                        else:
+                            stats.deadline_misses += 1
+                if stops is not None:
+                    stops.check()  # a signal during the last period stops the flight too: it is not reported complete
+                completed = True
+            except KeyboardInterrupt as e:  # Ctrl-C, or an OperatorStop for SIGINT, SIGTERM or SIGHUP
+                stop_signal, ended_by = getattr(e, "signum", signal.SIGINT), "signal"
+                reason = stop_reason(stop_signal)
+            except SafetyStop as e:
+                reason, ended_by = f"safety stop: {e}", "safety"
+            except LinkError as e:
+                reason, ended_by = f"link error: {e}", "link"
+            except Exception as e:  # any other failure still stops the vehicle first
+                reason, ended_by = f"exception: {type(e).__name__}: {e}", "error"
+                error = e
+            finally:
+                if stops is not None:
+                    stops.hold()
+                stop_at = time.monotonic()
     finally:
-        if stops is not None:
-            stops.hold()
-        stop_at = time.monotonic()
-        try:
-            link.stop_motors()
-        finally:
-            link.close()
-            summary = {"completed": completed, "reason": reason, "steps": steps, **stats.summary()}
-            if stops is not None and stops.received:
-                summary["signals"] = [signal_name(s) for s, _ in stops.received]
-                summary["stop_after_signal_s"] = max(0.0, stop_at - stops.first_at)
-            writer.close(summary)
+        summary = {"completed": completed, "reason": reason, "steps": steps, **stats.summary()}
+        if stops is not None and stops.received:
+            summary["signals"] = [signal_name(s) for s, _ in stops.received]
+            summary["stop_after_signal_s"] = max(0.0, stop_at - stops.first_at)
+        writer.close(summary)
     return FlightResult(completed, reason, steps, str(writer.path), stats, error, stop_signal, ended_by)

@@ -55,48 +55,50 @@ def fly(link: Link, controller: Controller, track: Trajectory, options: FlyOptio
         stops: StopSignals | None = None) -> FlySummary:
     """Check, connect, fly the plan around ``track``, and score and plot the log.
 
-    Everything that can be checked is checked before the link connects (a connected PX4 is armed); from
-    the connection on, every step is inside the stop guarantee: a failure or a stop signal (``stops``,
-    see :mod:`.interrupts`) stops the vehicle through the link's stop command before it propagates.
+    Everything that can be checked is checked, and the policy warmed up, before the link connects (a
+    connected PX4 is armed); from the connection on, every step is inside the link's ``with``: a failure or
+    a stop signal (``stops``, see :mod:`.interrupts`) stops the vehicle through the link's stop command and
+    closes the link before it propagates, and the log recorded so far is completed.
     """
     period = controller.control_period
     if not (isinstance(period, (int, float)) and math.isfinite(period) and period > 0):
         raise InputError(f"controller {controller.name}: control period {period!r} s is not a positive number")
     monitor = SafetyMonitor(safety, period)
+    controller.reset(1)  # the policy's warm-up, before the link opens: it must not delay the first setpoints
     writer = None
     try:
-        link.connect()  # (a link that fails to connect stops and closes itself; stopping again is harmless)
-        if on_connected is not None:
-            on_connected(link)
-        first = link.read_state()
-        origin = None if first is None else first.state.p[0].detach().cpu()
-        airborne = not link.starts_on_ground
-        plan = FlightPlan(track, origin=None if airborne else origin,
-                          takeoff_time=0.0 if airborne else options.takeoff_time,
-                          hover_time=0.0 if airborne else options.hover_time,
-                          land_time=0.0 if airborne else options.land_time)
-        stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-        name = options.name or f"{stamp}_{track.name}"
-        log_path = Path(options.out_dir) / name / "flight.csv"
-        t0, t1 = plan.track_window
-        writer = FlightLogWriter(log_path, extra_columns=link.extra_columns, meta={
-            "software": f"sfdeploy {__version__}", "date": datetime.datetime.now().isoformat(timespec="seconds"),
-            **meta, "link": link.describe(), "safety": safety.to_dict(),
-            "phases": [{"name": p.name, "start": p.start, "end": p.end} for p in plan.phases if p.end > p.start],
-            "track_window": [t0, t1], "lap_time": track.lap_time,
-        })
-        if stops is not None:
-            stops.hold()  # from here the loop polls the stop signals
+        with link:  # however the flight ends, its exit (the loop's, within that period) stops and closes the link
+            try:
+                link.connect()
+                if on_connected is not None:
+                    on_connected(link)
+                first = link.read_state()
+                origin = None if first is None else first.state.p[0].detach().cpu()
+                airborne = not link.starts_on_ground
+                plan = FlightPlan(track, origin=None if airborne else origin,
+                                  takeoff_time=0.0 if airborne else options.takeoff_time,
+                                  hover_time=0.0 if airborne else options.hover_time,
+                                  land_time=0.0 if airborne else options.land_time)
+                stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+                name = options.name or f"{stamp}_{track.name}"
+                log_path = Path(options.out_dir) / name / "flight.csv"
+                t0, t1 = plan.track_window
+                phases = [{"name": p.name, "start": p.start, "end": p.end} for p in plan.phases if p.end > p.start]
+                writer = FlightLogWriter(log_path, extra_columns=link.extra_columns, meta={
+                    "software": f"sfdeploy {__version__}",
+                    "date": datetime.datetime.now().isoformat(timespec="seconds"),
+                    **meta, "link": link.describe(), "safety": safety.to_dict(), "phases": phases,
+                    "track_window": [t0, t1], "lap_time": track.lap_time,
+                })
+            finally:
+                if stops is not None:
+                    stops.hold()  # from here the loop polls the signals (after a failure: none interrupts the stop)
+            result = run_flight(link, controller, plan, writer, monitor, period=period, on_tick=on_tick, connect=False,
+                                stops=stops)
     except BaseException as e:
-        if stops is not None:
-            stops.hold()
-        link.stop_motors()
-        link.close()
-        if writer is not None:
+        if writer is not None:  # (closed already, with the loop's summary, if the loop ran)
             writer.close({"completed": False, "reason": f"stopped before the first period: {e!r}", "steps": 0})
         raise
-    result = run_flight(link, controller, plan, writer, monitor, period=period, on_tick=on_tick, connect=False,
-                        stops=stops)
     if result.steps == 0:  # stopped before the first row: nothing to score, the reason says why
         return FlySummary(result, None, log_path, None, plan)
     metrics, png = score_and_plot(log_path, plan, options, title=f"{track.name}: {controller.name}")

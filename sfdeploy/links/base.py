@@ -2,12 +2,17 @@
 
 A link delivers state samples and takes CTBR commands; it converts CTBR to the
 vehicle's native command (and its units and frames) itself, at its boundary.
+
+A link is a context manager: ``with open_link(...) as link:`` (or ``with link:``) builds nothing and
+connects nothing on entry, and its exit, however the block ends (its end, an exception, Ctrl-C), sends
+the vehicle's stop command and then closes the link, even if the stop fails.
 """
 
 from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
+from types import TracebackType
 
 from ..types import CTBR, State
 
@@ -38,6 +43,31 @@ class Link(abc.ABC):
     realtime: bool = True
     starts_on_ground: bool = True
     extra_columns: tuple[str, ...] = ()
+    _with_depth: int = 0  # nested ``with`` blocks on this link now open
+    _released: bool = False  # stopped and closed by the exit of one of them
+
+    def __enter__(self) -> "Link":
+        if self._with_depth == 0:
+            self._released = False
+        self._with_depth += 1
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        """Stop the motors through the vehicle's stop command, then close the link (also if the stop raised).
+
+        The innermost of nested ``with`` blocks on one link stops and closes it (the flight loop's, within
+        the period in which the flight ended); the enclosing blocks' exits find it released and do nothing.
+        An exception in the block propagates.
+        """
+        self._with_depth -= 1
+        if self._released:
+            return
+        self._released = True
+        try:
+            self.stop_motors()
+        finally:
+            self.close()
 
     @abc.abstractmethod
     def connect(self) -> None:

@@ -29,7 +29,7 @@ the I/O thread itself switches PX4 to Land when the loop has sent nothing for ``
 (0.3 s). The loop hears about it, about PX4 leaving OFFBOARD or disarming for any reason, and about
 its own stall (the process frozen), as a LinkError from the next read_state() or send().
 
-stop_motors() (the loop calls it however the flight ends), what it sends:
+stop_motors() (the exit of the link's ``with`` calls it however the flight ends), what it sends:
 - on the ground (within 0.15 m of the take-off height, slower than 0.3 m/s) in OFFBOARD: zero-thrust
   setpoints for 0.5 s, then MAV_CMD_COMPONENT_ARM_DISARM param1 = 0;
 - otherwise, or if PX4 refuses that disarm: MAV_CMD_DO_SET_MODE to AUTO.LAND (MAV_CMD_NAV_LAND if
