@@ -158,7 +158,7 @@ def test_real_flight_thrust_coefficient_and_inertia(reference_dir, capsys):
 
 def test_real_flight_with_dead_rpm_sensor(reference_dir, capsys):
     out, v = _json(capsys, ["calibrate", "flight", str(reference_dir / "imrclab/flights/jana24.usd"), "--mass", "0.0347"])
-    assert any("rpm1 read zero" in n for n in out["reports"][0]["notes"])
+    assert any("rpm1 reads implausibly low in 100% of the flight" in n for n in out["reports"][0]["notes"])
     assert 1.8e-8 < v["k_f"]["value"] < 2.2e-8
 
 

@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -123,3 +124,27 @@ def test_crazyflie_firmware_order_refuses_a_vehicle_whose_rotors_sit_elsewhere()
     mirrored = vehicle.with_changes(rotor_directions=(1, -1, 1, -1))
     with pytest.raises(InputError, match="spin"):
         firmware_to_vehicle_rotors(mirrored)
+
+
+def test_a_failed_speed_sensor_is_found_and_replaced_by_its_command():
+    from sfdeploy.vehicle.rotor_repair import failed_sensors, repair_rotor_speeds
+
+    rng = np.random.default_rng(0)
+    u = 0.4 + 0.2 * rng.random((400, 4))  # commands
+    truth = 300.0 + 2000.0 * u + 500.0 * u**2  # rad/s
+    speed = truth.copy()
+    speed[:, 2] = 0.0  # a dead sensor
+    speed[::40, 0] *= 0.5  # another drops out on 2.5 % of the samples: plausible enough
+    running = np.ones(400, dtype=bool)
+    failed = failed_sensors(speed, running)
+    assert failed.rotors == [2] and failed.low_share[2] == 1.0 and failed.healthy == [0, 1, 3]
+    labels = ["m1", "m2", "m3", "m4"]
+    repaired, rms = repair_rotor_speeds(speed, u, running, failed, "log", labels)
+    assert np.allclose(repaired[:, 2], truth[:, 2], rtol=0.02) and np.array_equal(repaired[:, 1], truth[:, 1])
+    assert rms < 0.05 * truth.mean()  # the fit sees the plausible drop-outs of rotor 1
+    with pytest.raises(InputError, match="log: the speed sensors of m3 read implausibly low.*no motor commands"):
+        repair_rotor_speeds(speed, None, running, failed, "log", labels)
+    speed[:, 0] = 0.0  # two dead sensors: the other two still make the map
+    two = failed_sensors(speed, running)
+    assert two.rotors == [0, 2]
+    assert np.allclose(repair_rotor_speeds(speed, u, running, two, "log", labels)[0], truth, rtol=0.02)

@@ -32,9 +32,10 @@ from ..effects import Effect, EffectInputs, apply_effects, command_delay, force_
 from ..errors import InputError
 from ..frames import quat_angle, quat_conj, quat_integrate, quat_mul, quat_rotate, quat_rotate_inverse
 from ..logs.flight_log import FlightLog
-from ..units import GRAVITY, rad_to_deg, rpm_to_rad_s
+from ..units import GRAVITY, rad_s_to_rpm, rad_to_deg, rpm_to_rad_s
 from ..vehicle import VehicleModel
 from ..vehicle.motor_response import lag_factor, lag_response, steady_rotor_speed
+from ..vehicle.rotor_repair import failed_sensors, repair_rotor_speeds
 from ..vehicle.rotors import RotorWrench, match_rotor_order, rotor_thrust
 
 CHANNELS = ("fx", "fy", "fz", "tx", "ty", "tz")
@@ -46,6 +47,8 @@ GROUPS: dict[str, tuple[int, ...]] = {
     "yaw torque": (5,),
 }
 INPUT_KINDS = ("auto", "rpm", "motors")
+RUNNING_RPM = 1000.0
+"""Samples whose median rotor speed is above this (rpm) are where the rotors turn (for the sensor check)."""
 _DT = torch.float64
 
 
@@ -131,15 +134,15 @@ def measured_from_log(log: FlightLog, vehicle: VehicleModel, name: str | None = 
         notes.append(f"motor columns reordered to the vehicle's rotors: log motor {', '.join(str(i + 1) for i in order)}")
     rpm = _columns(log, ("rpm1", "rpm2", "rpm3", "rpm4"))
     motors = _columns(log, ("m1", "m2", "m3", "m4"))
-    rpm = None if rpm is None else rpm[:, order]
+    speed = None if rpm is None else rpm_to_rad_s(rpm[:, order])
     motors = None if motors is None else motors[:, order]
     vbat = log["vbat"].astype(np.float64) if "vbat" in log else None
     acc = _columns(log, ("ax", "ay", "az"))
-    if rpm is None and motors is None:
+    if speed is None and motors is None:
         raise InputError(f"flight log {name}: no rotor speeds (rpm1..rpm4) and no motor commands "
                          "(m1..m4): nothing to replay through the model")
-    if rpm is not None and motors is not None:
-        rpm = _repair_rpm(rpm, motors, t, vehicle, notes, order)
+    if speed is not None and motors is not None:
+        speed = _repair_rotor_speeds(speed, motors, t, vehicle, notes, order, name)
     if acc is not None:
         specific = acc
         source = "accelerometer"
@@ -154,7 +157,7 @@ def measured_from_log(log: FlightLog, vehicle: VehicleModel, name: str | None = 
     torque = w_dot @ J.T + np.cross(w_prev, w_prev @ J.T)
     force = vehicle.mass * specific
     used = [t[:, None], p, v, q, w, force, torque]
-    used += [x for x in (rpm, motors) if x is not None]
+    used += [x for x in (speed, motors) if x is not None]
     if vbat is not None:
         used.append(vbat[:, None])
     valid = np.all(np.isfinite(np.concatenate(used, axis=-1)), axis=-1)
@@ -164,38 +167,30 @@ def measured_from_log(log: FlightLog, vehicle: VehicleModel, name: str | None = 
     valid &= ~gaps
     if np.count_nonzero(valid) < 20:
         raise InputError(f"flight log {name}: fewer than 20 samples with every value present")
-    return Measured(t=t, p=p, v=v, q=q, w=w, rotor_speed=None if rpm is None else rpm_to_rad_s(rpm),
+    return Measured(t=t, p=p, v=v, q=q, w=w, rotor_speed=speed,
                     motors=motors, vbat=vbat, force=force, torque=torque, force_source=source, valid=valid,
                     name=name, meta=dict(log.meta), notes=notes)
 
 
-def _repair_rpm(rpm: np.ndarray, motors: np.ndarray, t: np.ndarray, vehicle: VehicleModel,
-                notes: list[str], order: list[int]) -> np.ndarray:
-    """Replace failed rotor-speed channels by command -> speed estimates fitted on the healthy ones.
-    ``order[i]`` is the log's motor index of vehicle rotor i (for the notes)."""
+def _repair_rotor_speeds(speed: np.ndarray, motors: np.ndarray, t: np.ndarray, vehicle: VehicleModel,
+                         notes: list[str], order: list[int], name: str) -> np.ndarray:
+    """``speed`` (N, 4) rad/s with failed sensors replaced (:mod:`sfdeploy.vehicle.rotor_repair`) by their
+    commands through the vehicle's motor lag. ``order[i]`` is the log's motor index of vehicle rotor i (for
+    the notes)."""
+    running = np.median(speed, axis=1) > rpm_to_rad_s(RUNNING_RPM)  # samples where the rotors turn
+    failed = failed_sensors(speed, running)
+    if not failed.rotors:
+        return speed
     dt = float(np.median(np.diff(t)))
     lagged = lag_response(torch.as_tensor(motors), lag_factor(dt, vehicle.motor_time_constant)).numpy()
-    running = np.median(rpm, axis=1) > 1000.0  # samples where the rotors turn
-    if np.count_nonzero(running) < 20:
-        return rpm
-    ref = np.median(rpm[running], axis=1)
-    low = np.mean(rpm[running] < 0.7 * ref[:, None], axis=0)  # per motor, fraction of implausible readings
-    failed = [i for i in range(4) if low[i] > 0.1]
-    healthy = [i for i in range(4) if i not in failed]
-    if not failed or len(healthy) < 2:
-        return rpm
-    x = lagged[running][:, healthy].ravel()
-    y = rpm[running][:, healthy].ravel()
-    coef = np.polyfit(x, y, 2)
-    fit_rms = float(np.sqrt(np.mean((np.polyval(coef, x) - y) ** 2)))
-    rpm = rpm.copy()
-    for i in failed:
-        rpm[:, i] = np.polyval(coef, lagged[:, i])
-        notes.append(f"the speed sensor of log motor {order[i] + 1} (rotor {i + 1}) reads implausibly low in "
-                     f"{100 * low[i]:.0f}% of the flight: "
+    labels = [f"log motor {order[i] + 1} (rotor {i + 1})" for i in range(len(order))]
+    speed, fit_rms = repair_rotor_speeds(speed, lagged, running, failed, f"flight log {name}", labels)
+    for i in failed.rotors:
+        notes.append(f"the speed sensor of {labels[i]} reads implausibly low in "
+                     f"{100 * failed.low_share[i]:.0f}% of the flight: "
                      f"replaced by its command through the other rotors' command -> speed map "
-                     f"(RMS {fit_rms:.0f} rpm)")
-    return rpm
+                     f"(RMS {rad_s_to_rpm(fit_rms):.0f} rpm)")
+    return speed
 
 
 def motor_response(command: np.ndarray, t: np.ndarray, vehicle: VehicleModel, vbat: np.ndarray | None,

@@ -27,6 +27,7 @@ from ..errors import InputError
 from ..logs import FlightLog
 from ..units import GRAVITY, deg_to_rad, rpm_to_rad_s, seconds_to_milliseconds
 from ..vehicle import VehicleModel
+from ..vehicle.rotor_repair import FailedSensors, failed_sensors, repair_rotor_speeds
 from ..vehicle.rotors import RotorGeometry, inverse_order, match_rotor_order
 from .fit import linear_fit, savgol_smooth_and_derivative
 from .report import FitReport, FitValue
@@ -41,8 +42,6 @@ SMOOTH_WINDOW_S = 0.05
 HIGH_PASS_WINDOW_S = 1.0
 """The inertia fit uses torques and rigid-body terms minus their 1 s linear trend: J acts on the fast part,
 while slow moments the model leaves out (bias, rotor drag and flapping moments) would bias it."""
-DEAD_RPM_FRACTION = 0.5
-"""A rotor whose rpm reads zero on more than this fraction of the airborne samples has a dead sensor."""
 MAX_DELAY_S = 0.1
 ALIGN_SHIFTS_S = np.arange(-0.02, 0.0401, 0.002)
 
@@ -131,28 +130,21 @@ def _uniform(log: FlightLog, where: str) -> _Series:
         vz=col("vz"), rzz=rzz, az=col("az") if "az" in log else None, vbat=col("vbat") if "vbat" in log else None)
 
 
-def _dead_rotors(s: _Series, flying: np.ndarray) -> list[int]:
-    """Motors (0-based) whose rpm sensor reads zero on most of the flying samples."""
-    return [i for i in range(4) if np.mean(s.omega[flying, i] <= 1.0) > DEAD_RPM_FRACTION]
-
-
-def _repair_dead_rotors(s: _Series, flying: np.ndarray, dead: list[int], delay: float, rep: FitReport) -> None:
-    """Replace the rotor speed of motors with a dead rpm sensor by their command (delayed by ``delay`` s)
-    through omega^2 = p0 + p1 m + p2 m^2 fitted on the healthy motors."""
-    names = ", ".join(f"rpm{i + 1}" for i in dead)
-    if s.cmd is None or len(dead) > 2:
-        raise InputError(f"flight log: {names} read zero in flight (dead RPM sensor) and no motor commands to "
-                         "stand in for them")
+def _repair_failed_sensors(s: _Series, flying: np.ndarray, failed: FailedSensors, delay: float, rep: FitReport,
+                           where: str) -> None:
+    """Replace the rotor speed of motors with a failed rpm sensor by their command delayed by ``delay`` s
+    through the command -> speed map of the healthy motors (:mod:`sfdeploy.vehicle.rotor_repair`)."""
     k = int(round(delay / s.dt))
-    good = [i for i in range(4) if i not in dead]
-    cmd = np.concatenate([np.repeat(s.cmd[:1], k, axis=0), s.cmd[: len(s.cmd) - k]]) if k else s.cmd
-    m = cmd[flying][:, good].ravel()
-    w2 = s.omega[flying][:, good].ravel() ** 2
-    p = np.linalg.lstsq(np.stack([np.ones_like(m), m, m * m], -1), w2, rcond=None)[0]
-    for i in dead:
-        s.omega[:, i] = np.sqrt(np.clip(p[0] + p[1] * cmd[:, i] + p[2] * cmd[:, i] ** 2, 0.0, None))
-    rep.notes.append(f"{names} read zero in flight (dead RPM sensor): its speed is taken from its motor command, "
-                     f"delayed {seconds_to_milliseconds(delay):.0f} ms, through the command -> speed map of the other motors")
+    cmd = s.cmd
+    if cmd is not None and k:
+        cmd = np.concatenate([np.repeat(cmd[:1], k, axis=0), cmd[: len(cmd) - k]])
+    labels = [f"rpm{i + 1}" for i in range(s.omega.shape[1])]
+    s.omega, fit_rms = repair_rotor_speeds(s.omega, cmd, flying, failed, where, labels)
+    for i in failed.rotors:
+        rep.notes.append(f"{labels[i]} reads implausibly low in {100 * failed.low_share[i]:.0f}% of the flight (failed "
+                         f"RPM sensor): its speed is taken from its motor command, delayed "
+                         f"{seconds_to_milliseconds(delay):.0f} ms, through the command -> speed map of the other "
+                         f"motors (RMS {fit_rms:.0f} rad/s)")
 
 
 def fit_flight(log: FlightLog, mass: float, vehicle: VehicleModel, inertia: str = "diagonal",
@@ -168,10 +160,10 @@ def fit_flight(log: FlightLog, mass: float, vehicle: VehicleModel, inertia: str 
     rep.notes.append(f"geometry: {geo.description}")
     peak = np.nanpercentile(s.omega.max(axis=1), 99)
     flying = np.nanmedian(s.omega, axis=1) > 0.3 * peak
-    dead = _dead_rotors(s, flying)
-    delay = _fit_delay(rep, s, flying, [i for i in range(4) if i not in dead]) if s.cmd is not None else 0.0
-    if dead:
-        _repair_dead_rotors(s, flying, dead, delay, rep)
+    failed = failed_sensors(s.omega, flying)
+    delay = _fit_delay(rep, s, flying, failed.healthy) if s.cmd is not None else 0.0
+    if failed.rotors:
+        _repair_failed_sensors(s, flying, failed, delay, rep, where)
     airborne = np.nanmin(s.omega, axis=1) > 0.3 * peak
     rep.counts["samples"] = len(s.t)
     rep.counts["airborne"] = int(airborne.sum())
