@@ -203,7 +203,7 @@ class Simulator:
         if self._force_effects:
             # stateful effects (wind) move once per control period, outside the pure function
             p, q, v, w, rotor = (x.T for x in state[:5])
-            x = self._effect_inputs(p, q, v, w, rotor, s.vbat, self.t, self._k_f_row * rotor.square())
+            x = self._effect_inputs(p, q, v, w, rotor, s.vbat, self.t, rotor_thrust(rotor, self._k_f_row)[1])
             for e in self._force_effects:
                 e.advance(self.dt, x, self.generator)
         args = (state, self.controller_state, thrust_command, rate_setpoint, self._cmd_queue if self.delay_steps else None)
