@@ -26,8 +26,9 @@ Faults and lifetime are the simulated Crazyflie's (:mod:`sfdeploy.sim.peer`): ``
 SET_ATTITUDE_TARGET in), cuts everything both ways during an outage, delays every message one way, kills
 the peer, or reports another battery voltage in SYS_STATUS; times count from take-off (the first setpoint
 with thrust while armed). HEARTBEAT, commands and their acknowledgements, parameters and STATUSTEXT are
-lost in an outage only (the link confirms modes and arming by the 1 Hz heartbeat). ``with peer:`` serves while the block runs; :meth:`serve`
-(what ``px4-sim`` runs) until a duration, its death, a dead thread or Ctrl-C.
+lost in an outage only (the link confirms modes and arming by the 1 Hz heartbeat). ``with peer:`` serves
+while the block runs; :meth:`serve` (what ``px4-sim`` runs) until a duration, its death, a dead thread or
+Ctrl-C.
 
 Input it cannot use never stops it: undecodable datagrams, commands with a non-finite parameter it
 needs (DENIED), non-finite setpoints, and with a signing key (``key``) every unsigned or badly
