@@ -23,7 +23,7 @@ combinations instead:
   physical effects alone and over all of them, and keeps the physical set unless the other one
   scores better by more than one standard error (a near tie goes to the physics).
 
-The search is greedy (a few dozen joint fits, not the 2^10 subsets) rather than a sparse
+The search is greedy (a few dozen joint fits, not the 2^n subsets of n candidates) rather than a sparse
 regression over a linearised library, because several terms are nonlinear (ground effect,
 battery sag, latency) and each member must come out with a physical, determined value.
 
