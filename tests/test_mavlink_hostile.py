@@ -326,7 +326,8 @@ def test_mavlink_key_is_refused_for_other_links(capsys):
     from sfdeploy.cli.main import main
 
     assert main(["fly", "--link", "sim", "--laps", "0.1", "--mavlink-key", "x", "--no-plot"]) == 2
-    assert capsys.readouterr().err == "error: --mavlink-key signs MAVLink; --link 'sim' is not a mavlink: link\n"
+    assert capsys.readouterr().err == ("error: --mavlink-key: not an option of the sim link 'sim' (it takes --effects, "
+                                       "--rate-hz, --takeoff)\n")
 
 
 def test_a_forged_signature_with_a_future_timestamp_does_not_lock_the_real_sender_out():

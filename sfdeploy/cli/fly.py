@@ -46,11 +46,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_controller_args(p)
     add_effects_arg(p)
     p.add_argument("--rate-hz", type=float, default=None, help="sim: onboard rate-controller rate (100 or 500 Hz)")
-    p.add_argument("--takeoff", action="store_true", help="sim: start on the ground and take off")
-    p.add_argument("--param-set", default="simpleflight_rate_mode", metavar="SET[,SET]",
-                   help="radio/udp: firmware parameter sets pushed on connect (firmware_params/; default rate mode)")
-    p.add_argument("--state-source", choices=("onboard", "mocap"), default="onboard",
-                   help="radio/udp: state from the vehicle's estimate (onboard) or from motion capture (mocap)")
+    p.add_argument("--takeoff", action="store_true", default=None, help="sim: start on the ground and take off")
+    p.add_argument("--param-set", default=None, metavar="SET[,SET]",
+                   help="radio/udp: firmware parameter sets pushed on connect (firmware_params/; default "
+                        "simpleflight_rate_mode)")
+    p.add_argument("--state-source", choices=("onboard", "mocap"), default=None,
+                   help="radio/udp: state from the vehicle's estimate (onboard, the default) or from motion capture "
+                        "(mocap)")
     p.add_argument("--mocap", default=None, metavar="SYSTEM:HOST:BODY",
                    help="with --state-source mocap: e.g. vicon:192.168.1.10:cf1 (needs the mocap extra)")
     p.add_argument("--mavlink-key", default=None, metavar="PASSPHRASE",
@@ -63,7 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--name", default=None, help="name of this flight's folder (default: date_trajectory)")
     p.add_argument("--no-plot", action="store_true", help="skip the path plot")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, option_flags={"param_sets": "--param-set", "on_ground": "--takeoff"})
 
 
 def _geofence(text: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -91,10 +93,11 @@ def run(args: argparse.Namespace) -> int:
     lo, hi = _geofence(args.geofence)
     safety = SafetyConfig(geofence_min=lo, geofence_max=hi, max_tilt_deg=args.max_tilt, stale_periods=args.stale_periods,
                           battery_range=None if args.link == "sim" else vehicle.battery_range)
-    link = open_link(args.link, vehicle=vehicle, calibration=calibration, effects=effects_from_args(args.effects, vehicle),
-                     seed=args.seed, rate_hz=args.rate_hz, on_ground=args.takeoff,
-                     param_sets=tuple(args.param_set.split(",")), state_source=args.state_source, mocap=args.mocap,
-                     mavlink_key=args.mavlink_key)
+    link = open_link(args.link, vehicle=vehicle, calibration=calibration, seed=args.seed,
+                     effects=effects_from_args(args.effects, vehicle) if args.effects else None,
+                     rate_hz=args.rate_hz, on_ground=args.takeoff,
+                     param_sets=None if args.param_set is None else tuple(args.param_set.split(",")),
+                     state_source=args.state_source, mocap=args.mocap, mavlink_key=args.mavlink_key)
     options = FlyOptions(skip_laps=args.skip_laps, out_dir=Path(args.out), name=args.name, plot=not args.no_plot)
     meta = {"vehicle": vehicle.name, "vehicle_file": str(resolve(args.vehicle)), "controller": controller.name,
             "policy": None if args.controller == "baseline" else str(resolve(args.policy)),

@@ -6,30 +6,58 @@ from ..errors import InputError
 from ..vehicle import VehicleModel
 from .base import Link
 
+LINK_OPTIONS: dict[str, tuple[str, ...]] = {
+    "sim": ("effects", "rate_hz", "on_ground"),
+    "crazyflie": ("param_sets", "state_source", "mocap", "cache_dir"),
+    "px4": ("mavlink_key",),
+}
+"""The options each kind of link takes, beyond those every link takes (``vehicle``, ``calibration``, ``seed``)."""
 
-def open_link(uri: str, *, vehicle: VehicleModel, calibration: VehicleModel | None = None, effects: dict | None = None,
-              seed: int = 0, rate_hz: float | None = None, on_ground: bool = False, **options) -> Link:
-    """Build (not yet connect) the link named by ``uri``.
+
+def link_kind(uri: str) -> str:
+    """``sim``, ``crazyflie`` or ``px4`` for a link URI; an InputError naming ``link`` for anything else."""
+    if uri == "sim":
+        return "sim"
+    if uri.startswith(("radio://", "udp://")):
+        return "crazyflie"
+    if uri.startswith("mavlink:"):
+        return "px4"
+    raise InputError(f"`link` {uri!r}: unknown (use 'sim', radio://..., udp://... or mavlink:udpin:HOST:PORT)")
+
+
+def open_link(uri: str, *, vehicle: VehicleModel, calibration: VehicleModel | None = None, seed: int = 0,
+              **options) -> Link:
+    """Build (not yet connect) the link named by ``uri``; use it as ``with open_link(...) as link:``.
 
     vehicle: for ``sim`` the vehicle that really flies; for hardware the calibrated model of the vehicle.
-    calibration: for ``sim`` the model the link believes when turning N into commands (default: vehicle).
+    calibration: for ``sim`` the model the link believes when turning N into commands (default: vehicle);
+    for hardware the calibrated model, in place of ``vehicle``. seed: of what the link simulates (sim noise).
+    options, by kind (:data:`LINK_OPTIONS`; None counts as not given):
+    - sim: ``effects`` (name -> parameters, in place of the vehicle file's), ``rate_hz`` (the onboard rate
+      loop, Hz), ``on_ground`` (start on the ground and take off);
+    - crazyflie: ``param_sets``, ``state_source``, ``mocap``, ``cache_dir`` (see :class:`CrazyflieLink`);
+    - px4: ``mavlink_key``, a MAVLink 2 signing passphrase.
+    An option the link does not take is refused (InputError naming it), not dropped.
     """
-    if options.get("mavlink_key") is not None and not uri.startswith("mavlink:"):
-        raise InputError(f"--mavlink-key signs MAVLink; --link {uri!r} is not a mavlink: link")
-    if uri == "sim":
+    kind = link_kind(uri)
+    given = {k: v for k, v in options.items() if v is not None}
+    refused = [k for k in given if k not in LINK_OPTIONS[kind]]
+    if refused:
+        takes = LINK_OPTIONS[kind]
+        raise InputError(f"{', '.join(f'`{k}`' for k in refused)}: not an option of the {kind} link {uri!r} (it "
+                         f"takes {', '.join(f'`{k}`' for k in takes)})")
+    if kind == "sim":
         from .sim_link import SimLink
 
-        return SimLink(vehicle, calibration, effects=effects, seed=seed, rate_hz=rate_hz, on_ground=on_ground)
-    if uri.startswith(("radio://", "udp://")):
+        return SimLink(vehicle, calibration, effects=given.get("effects"), seed=seed, rate_hz=given.get("rate_hz"),
+                       on_ground=bool(given.get("on_ground", False)))
+    if kind == "crazyflie":
         from ..crazyflie.link import CrazyflieLink
 
-        keys = ("param_sets", "state_source", "mocap", "cache_dir")
-        return CrazyflieLink(uri, calibration or vehicle, **{k: options[k] for k in keys if k in options})
-    if uri.startswith("mavlink:"):
-        from ..px4.link import Px4Link
-        from ..px4.mavlink_io import signing_key
+        return CrazyflieLink(uri, calibration or vehicle, **given)
+    from ..px4.link import Px4Link
+    from ..px4.mavlink_io import signing_key
 
-        passphrase = options.get("mavlink_key")
-        return Px4Link(uri.removeprefix("mavlink:"), calibration or vehicle,
-                       key=None if passphrase is None else signing_key(passphrase))
-    raise InputError(f"--link {uri!r}: unknown link (use 'sim', radio://..., udp://... or mavlink:udpin:HOST:PORT)")
+    passphrase = given.get("mavlink_key")
+    return Px4Link(uri.removeprefix("mavlink:"), calibration or vehicle,
+                   key=None if passphrase is None else signing_key(passphrase))
