@@ -4,7 +4,10 @@
 class SfdeployError(Exception):
     """A user-facing problem (bad input, unreachable link, unsafe file).
 
-    The CLI prints ``error: <message>`` on one line and exits with code 2.
+    The message says what is wrong in the library's terms: it names a parameter at fault by its library
+    name in backticks (``"`speed` 'x': figure8 takes slow, normal, fast"``), so that a front end can call it
+    by its own name (the CLI replaces each by its flag: ``--speed 'x': ...``). The CLI prints
+    ``error: <message>`` on one line and exits with code 2.
     """
 
 

@@ -48,7 +48,12 @@ def test_fly_table_says_where_files_are(tmp_path):
     (["fly", "--traj", "circle"], "trajectory 'circle': unknown"),
     (["fly", "--vehicle", "nope.yaml"], "not found"),
     (["fly", "--policy", "nope/"], "not found"),
-    (["fly", "--link", "tcp://1.2.3.4"], "unknown link"),
+    (["fly", "--link", "tcp://1.2.3.4"], "--link 'tcp://1.2.3.4': unknown"),
+    (["fly", "--speed", "warp"], "--speed 'warp': figure8 takes slow, normal, fast"),  # the library says `speed`
+    (["fly", "--link", "mavlink:udpin:127.0.0.1:14999", "--vehicle", "calibration/air.yaml", "--controller", "baseline",
+      "--takeoff", "--effects", "rotor_drag"], "--effects, --takeoff: not an option of the px4 link"),
+    (["fly", "--param-set", "simpleflight_rate_mode", "--controller", "baseline"],
+     "--param-set: not an option of the sim link 'sim' (it takes --effects, --rate-hz, --takeoff)"),
     (["fly", "--effects", "rotor_drag:k_d=x"], "not a number"),
     (["fly", "--device", "cuda"] if not torch.cuda.is_available() else ["fly", "--device", "tpu"], "--device"),
 ])

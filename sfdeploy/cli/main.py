@@ -12,6 +12,7 @@ import argparse
 import importlib
 import signal
 import sys
+from collections.abc import Callable
 
 from .. import __version__
 from ..errors import SfdeployError
@@ -29,6 +30,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _command_parsers(parser: argparse.ArgumentParser, func: Callable) -> list[argparse.ArgumentParser]:
+    """The parsers from ``parser`` down to the (sub)command whose ``func`` ran, or [] if none has it."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for p in action.choices.values():
+                if p._defaults.get("func") is func:
+                    return [parser, p]
+                if below := _command_parsers(p, func):
+                    return [parser, *below]
+    return []
+
+
+def option_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, str]:
+    """Library parameter name -> the flag of the command that ran: each option's destination -> its long
+    flag, and the command's own ``option_flags`` default for library names that differ from a destination."""
+    flags = {}
+    for p in _command_parsers(parser, args.func):
+        for action in p._actions:
+            if action.option_strings and action.dest != "help":
+                flags[action.dest] = max(action.option_strings, key=len)
+    flags.update(getattr(args, "option_flags", {}))
+    return flags
+
+
+def error_line(e: SfdeployError, flags: dict[str, str]) -> str:
+    """The error's message with each library parameter it names (```name```, :class:`SfdeployError`) called
+    by the command's flag for it."""
+    text = str(e)
+    for name, flag in flags.items():
+        text = text.replace(f"`{name}`", flag)
+    return text
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -38,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except SfdeployError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {error_line(e, option_flags(parser, args))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM / SIGHUP during `fly` (sfdeploy.flight.interrupts)
         code = getattr(e, "exit_code", 130)

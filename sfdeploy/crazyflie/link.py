@@ -118,9 +118,9 @@ class CrazyflieLink(Link):
             raise LinkError(f"vehicle {vehicle.name!r} is not a Crazyflie model (its rate controller is "
                             f"{vehicle.rate_controller.kind}): its thrust curve cannot drive a Crazyflie")
         if state_source not in ("onboard", "mocap"):
-            raise LinkError(f"--state-source {state_source!r}: expected onboard or mocap")
+            raise LinkError(f"`state_source` {state_source!r}: expected onboard or mocap")
         if state_source == "mocap" and not mocap:
-            raise LinkError("--state-source mocap needs --mocap SYSTEM:HOST:BODY")
+            raise LinkError("`state_source` mocap needs `mocap` SYSTEM:HOST:BODY")
         self.uri = uri
         self.vehicle = vehicle
         self._fw_rotors = firmware_to_vehicle_rotors(vehicle)

@@ -27,11 +27,11 @@ def parse_mocap_spec(spec: str) -> tuple[str, str, str]:
     if system == "mock":
         body = rest.split("(")[0]
         if not body or "(" not in rest:
-            raise InputError(f"--mocap {spec!r}: expected mock:NAME(x,y,z,qw,qx,qy,qz)")
+            raise InputError(f"`mocap` {spec!r}: expected mock:NAME(x,y,z,qw,qx,qy,qz)")
         return system, rest, body
     host, _, body = rest.rpartition(":")
     if not system or not host or not body:
-        raise InputError(f"--mocap {spec!r}: expected SYSTEM:HOST:BODY, e.g. vicon:192.168.1.10:cf1")
+        raise InputError(f"`mocap` {spec!r}: expected SYSTEM:HOST:BODY, e.g. vicon:192.168.1.10:cf1")
     return system, host, body
 
 
@@ -50,7 +50,7 @@ class MocapSource:
         try:
             import motioncapture
         except ImportError:
-            raise InputError("--state-source mocap needs the optional extra: pip install 'sfdeploy[mocap]'") from None
+            raise InputError("`state_source` mocap needs the optional extra: pip install 'sfdeploy[mocap]'") from None
         params = {"rigid_bodies": self.host} if self.system == "mock" else {"hostname": self.host}
         try:
             mc = motioncapture.connect(self.system, params)

@@ -80,7 +80,7 @@ def header_mapping(header: list[str], where: str) -> tuple[dict[str, tuple[str, 
             unit = _UNIT_SPELLINGS.get(spelled, m["unit"])
             if unit not in TARGET_UNITS[target]:
                 raise InputError(f"{where}: column {short(h)}: unit {short(m['unit'])} is not one for {target} "
-                                 f"(known: {', '.join(TARGET_UNITS[target])}; or map it with --columns)")
+                                 f"(known: {', '.join(TARGET_UNITS[target])}; or map it with `columns`)")
         mapping[target] = (h, unit)
     return mapping, unused
 
@@ -140,20 +140,20 @@ def parse_column_mapping(spec: str) -> dict[str, tuple[str, str]]:
     out: dict[str, tuple[str, str]] = {}
     for item in filter(None, (s.strip() for s in spec.split(","))):
         if "=" not in item:
-            raise InputError(f"--columns {item!r}: expected target=column[:unit]")
+            raise InputError(f"`columns` {item!r}: expected target=column[:unit]")
         target, rest = (s.strip() for s in item.split("=", 1))
         if target not in TARGET_UNITS:
-            raise InputError(f"--columns: unknown target {target!r} (known: {', '.join(TARGET_UNITS)})")
+            raise InputError(f"`columns`: unknown target {target!r} (known: {', '.join(TARGET_UNITS)})")
         col, _, unit = rest.rpartition(":") if ":" in rest else (rest, "", "")
         units = TARGET_UNITS[target]
         unit = unit.strip() or next(iter(units))
         if unit not in units:
-            raise InputError(f"--columns {target}: unknown unit {unit!r} (known: {', '.join(units)})")
+            raise InputError(f"`columns` {target}: unknown unit {unit!r} (known: {', '.join(units)})")
         if not col.strip():
-            raise InputError(f"--columns {target}: no column name")
+            raise InputError(f"`columns` {target}: no column name")
         out[target] = (col.strip(), unit)
     if not out:
-        raise InputError("--columns: empty mapping")
+        raise InputError("`columns`: empty mapping")
     return out
 
 
@@ -189,7 +189,7 @@ def read_thrust_stand(path: str | Path, columns: str | dict | None = None,
             hint = {"thrust": "'thrust[g]', 'thrust[N]', 'weight[g]' or 'force[N]'", "pwm": "'pwm'", "time": "'time[s]'",
                     "vbat": "'vbat[V]'"}.get(target, repr(target))
             raise InputError(f"{where}: missing column {hint} for {target} (header: {', '.join(header)}; "
-                             f"map other names with --columns {target}=NAME[:unit])")
+                             f"map other names with `columns` {target}=NAME[:unit])")
     if not rows:
         raise InputError(f"{where}: no data rows")
     values: dict[str, np.ndarray] = {}

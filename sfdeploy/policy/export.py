@@ -111,7 +111,7 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", trust_torc
         return LoadedPolicy(compile_actor(actor_from_checkpoint(data)).to(device), data["metadata"], p)
     if not trust_torchscript:
         raise InputError(f"policy {p}: a TorchScript file runs code when loaded, so it is not loaded by default; give "
-                         f"the bundle's {CKPT_NAME}, or pass --trust-torchscript if you trust where it came from")
+                         f"the bundle's {CKPT_NAME}, or pass `trust_torchscript` if you trust where it came from")
     return load_torchscript(p, device)
 
 

@@ -82,7 +82,7 @@ def retarget(meta: PolicyMetadata, vehicle: VehicleModel) -> tuple[PolicyMetadat
     trained = meta.vehicle
     if trained is None:
         raise InputError(f"policy {meta.name}: its training vehicle is unknown (no vehicle in its metadata), so its "
-                         f"thrust cannot be retargeted to {vehicle.name}; pass --no-retarget to fly its raw Newtons")
+                         f"thrust cannot be retargeted to {vehicle.name}; pass `no_retarget` to fly its raw Newtons")
     ratio = vehicle.mass / trained.mass
     full = meta.action.thrust_full_scale * ratio
     clip = min(meta.action.thrust_clip, vehicle.max_collective_thrust() / full)

@@ -139,7 +139,7 @@ class Px4Link(Link):
                  thrust: Px4Thrust | None = None, key: bytes | None = None):
         if vehicle.platform != "px4":
             raise InputError(f"vehicle {vehicle.name} is not a PX4 vehicle model (rate controller "
-                             f"{vehicle.rate_controller.kind}): give --vehicle calibration/air.yaml or a bundle from "
+                             f"{vehicle.rate_controller.kind}): give `vehicle` calibration/air.yaml or a bundle from "
                              "'sfdeploy export --platform air'")
         self.uri = uri
         self.vehicle = vehicle
@@ -218,7 +218,7 @@ class Px4Link(Link):
             unsigned = self._worker.rejected["bad_signature"]
             if not unsigned:
                 raise
-            hint = "does PX4 sign with the same --mavlink-key?" if self.key else "PX4 signs: give --mavlink-key"
+            hint = "does PX4 sign with the same `mavlink_key`?" if self.key else "PX4 signs: give a `mavlink_key`"
             raise LinkError(f"{e}; {unsigned} messages dropped for a missing or wrong MAVLink 2 signature "
                             f"({hint})") from None
         if self._hb.autopilot != mavlink.MAV_AUTOPILOT_PX4:
@@ -319,7 +319,7 @@ class Px4Link(Link):
         """The last command's result and the STATUSTEXT PX4 sent with it (waited for up to 0.2 s), for messages."""
         answer = result_name(result) if result is not None else "no COMMAND_ACK"
         if result is None and self.key is None and self._worker.conn.mav.signing.sig_count:
-            answer += " (PX4 signs its messages and ignores unsigned commands: give --mavlink-key)"
+            answer += " (PX4 signs its messages and ignores unsigned commands: give a `mavlink_key`)"
         if result != ACCEPTED:
             deadline = time.monotonic() + 0.2
             while not self._recent_text(self._last_command_at) and time.monotonic() < deadline:

@@ -98,7 +98,7 @@ def signing_key(passphrase: str) -> bytes:
     """The 32-byte MAVLink 2 signing key of a ``--mavlink-key`` passphrase: its SHA-256, as MAVProxy's
     ``signing setup PASSPHRASE`` makes it (so the same passphrase signs for both)."""
     if not passphrase:
-        raise InputError("--mavlink-key: empty passphrase")
+        raise InputError("`mavlink_key`: empty passphrase")
     return hashlib.sha256(passphrase.encode()).digest()
 
 

@@ -27,7 +27,7 @@ AXES = ("x", "y", "z")
 def pendulum_inertia(kind: str, length: float, lever: float, mass: float, period: float) -> float:
     """I in kg m^2 for wire ``length`` (m), ``lever`` b or r (m), ``mass`` (kg) and ``period`` (s)."""
     if kind not in KINDS:
-        raise InputError(f"--kind {kind!r}: expected bifilar or trifilar")
+        raise InputError(f"`kind` {kind!r}: expected bifilar or trifilar")
     for name, v in (("--length", length), ("--spacing/--radius", lever), ("--mass", mass), ("--period", period)):
         if not (math.isfinite(v) and v > 0):
             raise InputError(f"{name}: expected a positive number, got {v}")
@@ -39,19 +39,19 @@ def fit_pendulum(kind: str, length: float, mass: float, periods: list[float], sp
     """The inertia about body ``axis`` from timed ``periods`` (s). ``spacing`` (bifilar, full wire spacing, m)
     or ``radius`` (trifilar, m)."""
     if axis not in AXES:
-        raise InputError(f"--axis {axis!r}: expected x, y or z")
+        raise InputError(f"`axis` {axis!r}: expected x, y or z")
     if kind == "bifilar":
         if spacing is None:
-            raise InputError("bifilar pendulum: --spacing (distance between the two wires, m) is required")
+            raise InputError("bifilar pendulum: `spacing` (distance between the two wires, m) is required")
         lever = spacing / 2.0
     elif kind == "trifilar":
         if radius is None:
-            raise InputError("trifilar pendulum: --radius (distance of each wire from the centre, m) is required")
+            raise InputError("trifilar pendulum: `radius` (distance of each wire from the centre, m) is required")
         lever = radius
     else:
-        raise InputError(f"--kind {kind!r}: expected bifilar or trifilar")
+        raise InputError(f"`kind` {kind!r}: expected bifilar or trifilar")
     if not periods:
-        raise InputError("--period: give at least one measured period in s")
+        raise InputError("`period`: give at least one measured period in s")
     T = np.asarray(periods, dtype=np.float64)
     t_mean = float(T.mean())
     t_std = float(T.std(ddof=1) / math.sqrt(len(T))) if len(T) > 1 else None

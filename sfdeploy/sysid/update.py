@@ -87,11 +87,11 @@ def write_vehicle(reports: list[FitReport], *, vehicle: str | Path | None, updat
     """Apply ``reports`` and save: ``--vehicle X --update`` rewrites X; ``-o new.yaml`` writes a new file
     starting from ``vehicle`` (if given) or ``template``. Returns (path, fields written), None if neither."""
     if update and vehicle is None:
-        raise InputError("--update needs --vehicle FILE (the vehicle file to update)")
+        raise InputError("`update` needs `vehicle` FILE (the vehicle file to update)")
     if not update and out is None:
         return None
     if update and out is not None:
-        raise InputError("give either --vehicle FILE --update or -o NEW.yaml, not both")
+        raise InputError("give either `vehicle` FILE `update` or `out` NEW.yaml, not both")
     src = Path(vehicle) if vehicle is not None else Path(template)
     base = load_vehicle(src)
     dest = src if update else Path(out)

@@ -126,17 +126,17 @@ class Trainer:
         data = safe_torch_load(ckpt)
         extra = data.get("extra") or {}
         if "ppo" not in extra:
-            raise InputError(f"--resume: {ckpt} has no training state (not written by sfdeploy train)")
+            raise InputError(f"`resume`: {ckpt} has no training state (not written by sfdeploy train)")
         saved = config_from_dict(extra["config"])
         for key in ("num_envs", "rollout_steps", "actor_hidden", "critic_hidden", "attitude", "time_input"):
             if getattr(saved, key) != getattr(self.cfg, key):
-                raise InputError(f"--resume: config {key} is {getattr(self.cfg, key)!r} but the checkpoint was "
+                raise InputError(f"`resume`: config {key} is {getattr(self.cfg, key)!r} but the checkpoint was "
                                  f"trained with {getattr(saved, key)!r}")
         try:
             self.actor.load_state_dict(data["actor"])
             self.critic.load_state_dict(data["critic"])
         except RuntimeError as e:
-            raise InputError(f"--resume: {ckpt} does not match the networks ({str(e).splitlines()[0][:80]})") from None
+            raise InputError(f"`resume`: {ckpt} does not match the networks ({str(e).splitlines()[0][:80]})") from None
         self.ppo.load_state_dict(extra["ppo"])
         previous = (data.get("metadata") or {}).get("provenance", {}).get("command", "")
         self.command = "\n".join(c for c in (previous, self.command) if c)  # the run's commands, one a line
@@ -300,17 +300,17 @@ def start_from(cfg: TrainConfig, vehicle: VehicleModel) -> InitPolicy:
     src = Path(cfg.init)
     ckpt = src / CKPT_NAME if src.is_dir() else src
     if not ckpt.is_file():
-        raise InputError(f"--init {cfg.init}: no {CKPT_NAME} (expected a policy bundle directory or its checkpoint)")
+        raise InputError(f"`init` {cfg.init}: no {CKPT_NAME} (expected a policy bundle directory or its checkpoint)")
     data = load_checkpoint(ckpt)
     meta: PolicyMetadata = data["metadata"]
     wanted = observation_spec_for(cfg)
     if meta.observation.to_dict() != wanted.to_dict():
-        raise InputError(f"--init {cfg.init}: policy {meta.name} observes {meta.observation.dim} values "
+        raise InputError(f"`init` {cfg.init}: policy {meta.name} observes {meta.observation.dim} values "
                          f"(attitude {meta.observation.attitude}, time input {meta.observation.time_repeat}), this "
                          f"config {wanted.dim} (attitude {wanted.attitude}, time input {wanted.time_repeat}): "
                          "another observation layout")
     if abs(meta.control_period - cfg.dt) > 1e-12:
-        raise InputError(f"--init {cfg.init}: policy {meta.name} runs at {meta.control_period} s, this config at {cfg.dt} s")
+        raise InputError(f"`init` {cfg.init}: policy {meta.name} runs at {meta.control_period} s, this config at {cfg.dt} s")
     deployed, done = deploy_metadata(meta, vehicle)
     cfg.actor_hidden = list(meta.hidden)
     return InitPolicy(data["actor"], deployed.action, {
@@ -322,7 +322,7 @@ def saved_config(checkpoint: Path) -> TrainConfig:
     """The config a training checkpoint was written with."""
     extra = safe_torch_load(checkpoint).get("extra") or {}
     if "config" not in extra:
-        raise InputError(f"--resume: {checkpoint} has no training state (not written by sfdeploy train)")
+        raise InputError(f"`resume`: {checkpoint} has no training state (not written by sfdeploy train)")
     return config_from_dict(extra["config"])
 
 

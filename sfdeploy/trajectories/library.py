@@ -142,15 +142,15 @@ def make_trajectory(name: str, speed: str | None = None, *, laps: float = 1.0, d
     if name == "figure8":
         speed = speed or "normal"
         if speed not in FIGURE8_PERIODS:
-            raise InputError(f"--speed {speed!r}: figure8 takes {', '.join(FIGURE8_PERIODS)}")
+            raise InputError(f"`speed` {speed!r}: figure8 takes {', '.join(FIGURE8_PERIODS)}")
         return FigureEight(FIGURE8_PERIODS[speed], laps=laps, batch_size=batch_size)
     if name == "pentagram":
         speed = speed or "slow"
         if speed not in PENTAGRAM_SPEEDS:
-            raise InputError(f"--speed {speed!r}: pentagram takes {', '.join(PENTAGRAM_SPEEDS)}")
+            raise InputError(f"`speed` {speed!r}: pentagram takes {', '.join(PENTAGRAM_SPEEDS)}")
         return pentagram(PENTAGRAM_SPEEDS[speed], laps=laps, batch_size=batch_size)
     if speed is not None:
-        raise InputError(f"--speed: {name} is random and has no speed setting")
+        raise InputError(f"`speed`: {name} is random and has no speed setting")
     if name == "zigzag":
         return zigzag(duration, batch_size=batch_size, seed=seed)
     if name == "polynomial":
