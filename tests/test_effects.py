@@ -1,5 +1,7 @@
 """Every physical effect: sign and size of its contribution against a hand calculation.
 
+The registry's checks and the capabilities that replace type checks are at the end.
+
 The simulator is set up in hover (thrust = weight, rotors at the hover speed
 w_h = sqrt(m g / (4 k_f))) in a chosen state, stepped once, and the specific
 force (body frame, what an accelerometer reads) or the body rates compared with
@@ -11,10 +13,14 @@ import math
 import pytest
 import torch
 
+from sfdeploy.effects import EFFECTS, Effect, EffectInputs, command_delay, force_effects, parse_effects_spec, \
+    validate_effects
 from sfdeploy.errors import InputError
-from sfdeploy.effects import parse_effects_spec
+from sfdeploy.modelcheck import CANDIDATES
+from sfdeploy.paths import CALIBRATION_DIR
 from sfdeploy.sim import Simulator
 from sfdeploy.units import GRAVITY
+from sfdeploy.vehicle import load_vehicle
 
 
 def one_step(vehicle, effects, v=(0.0, 0.0, 0.0), z=1.0, rates=(0.0, 0.0, 0.0)):
@@ -135,3 +141,32 @@ def test_effects_spec_parsing():
         parse_effects_spec("rotor_drag:k_x=1")
     with pytest.raises(InputError, match="not a number"):
         parse_effects_spec("rotor_drag:k_d=abc")
+
+
+def test_the_registry_refuses_a_candidate_without_example_and_a_second_name():
+    with pytest.raises(TypeError, match="hidden-effect example"):
+        class NoExample(Effect):  # noqa: F841 (refused when defined)
+            name = "no_example_effect"
+
+            @classmethod
+            def fit_spec(cls, vehicle):
+                return None
+    with pytest.raises(TypeError, match="defined twice"):
+        class Again(Effect):  # noqa: F841
+            name = "rotor_drag"
+    assert "no_example_effect" not in EFFECTS and EFFECTS["rotor_drag"].__name__ == "RotorDrag"
+
+
+def test_capabilities_take_the_place_of_type_checks(vehicle):
+    effects = validate_effects({"latency": {"delay": 0.03}, "state_noise": {}, "battery_sag": {}, "rotor_drag": {}})
+    assert [e.name for e in force_effects(effects)] == ["battery_sag", "rotor_drag"]
+    assert command_delay(effects) == pytest.approx(0.03)
+    assert [n for n, c in EFFECTS.items() if c.candidate] == list(CANDIDATES)
+    # battery_sag scales thrust unless the vehicle's thrust map already takes the battery voltage
+    aware = load_vehicle(CALIBRATION_DIR / "cf21_imrclab.yaml")
+    assert aware.thrust_map.depends_on_voltage and not vehicle.thrust_map.depends_on_voltage
+    z = torch.zeros(1, 3)
+    for v, scales in ((vehicle, True), (aware, False)):
+        x = EffectInputs(p=z, v=z, q=torch.tensor([[1.0, 0, 0, 0]]), v_body=z, w=z, rotor_speed=torch.ones(1, 4),
+                         motor_thrust=torch.ones(1, 4), vbat=torch.tensor([3.6]), t=torch.zeros(1), vehicle=v)
+        assert (effects[2].thrust_scale(x) is not None) == scales
