@@ -148,3 +148,24 @@ def test_a_failed_speed_sensor_is_found_and_replaced_by_its_command():
     two = failed_sensors(speed, running)
     assert two.rotors == [0, 2]
     assert np.allclose(repair_rotor_speeds(speed, u, running, two, "log", labels)[0], truth, rtol=0.02)
+
+
+def test_euler_equation_by_hand_and_both_ways_in_every_layout():
+    from sfdeploy.vehicle.rigid_body import angular_acceleration, euler_torque
+
+    J = torch.diag(torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64))
+    w = torch.tensor([[1.0, 0.0, 1.0]], dtype=torch.float64)
+    # at rest in w_dot, the gyroscopic torque w x J w = (0, Jx - Jz, 0)
+    assert euler_torque(w, torch.zeros_like(w), J).tolist() == [[0.0, -2.0, 0.0]]
+    g = torch.Generator().manual_seed(0)
+    w = torch.randn(5, 3, generator=g, dtype=torch.float64)
+    w_dot = torch.randn(5, 3, generator=g, dtype=torch.float64)
+    full = J + 0.1 * torch.ones(3, 3, dtype=torch.float64)
+    torque = euler_torque(w, w_dot, full)
+    assert torch.allclose(angular_acceleration(torque, w, full, torch.linalg.inv(full)), w_dot)
+    per_env = full.expand(5, 3, 3)  # one matrix per batch element, component-major vectors
+    back = angular_acceleration(torque.T, w.T, per_env, torch.linalg.inv(per_env), dim=0)
+    assert torch.allclose(back.T, w_dot) and torch.allclose(euler_torque(w.T, w_dot.T, per_env, dim=0).T, torque)
+    diag = torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64)
+    assert torch.allclose(angular_acceleration(euler_torque(w, w_dot, J), w, diag), w_dot)
+    assert torch.allclose(angular_acceleration(euler_torque(w, w_dot, J).T, w.T, diag[:, None], dim=0).T, w_dot)

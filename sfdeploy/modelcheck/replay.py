@@ -35,6 +35,7 @@ from ..logs.flight_log import FlightLog
 from ..units import GRAVITY, rad_s_to_rpm, rad_to_deg, rpm_to_rad_s
 from ..vehicle import VehicleModel
 from ..vehicle.motor_response import lag_factor, lag_response, steady_rotor_speed
+from ..vehicle.rigid_body import angular_acceleration, euler_torque
 from ..vehicle.rotor_repair import failed_sensors, repair_rotor_speeds
 from ..vehicle.rotors import RotorWrench, match_rotor_order, rotor_thrust
 
@@ -151,10 +152,8 @@ def measured_from_log(log: FlightLog, vehicle: VehicleModel, name: str | None = 
         g = np.array([0.0, 0.0, -GRAVITY])
         specific = quat_rotate_inverse(torch.as_tensor(_previous(q)), torch.as_tensor(accel - g)).numpy()
         source = "differentiated velocity"
-    J = np.asarray(vehicle.inertia, dtype=np.float64)
-    w_dot = _backward_diff(w, t)
-    w_prev = _previous(w)
-    torque = w_dot @ J.T + np.cross(w_prev, w_prev @ J.T)
+    J = torch.as_tensor(vehicle.inertia, dtype=_DT)
+    torque = euler_torque(torch.as_tensor(_previous(w)), torch.as_tensor(_backward_diff(w, t)), J).numpy()
     force = vehicle.mass * specific
     used = [t[:, None], p, v, q, w, force, torque]
     used += [x for x in (speed, motors) if x is not None]
@@ -405,7 +404,7 @@ def open_loop(replay: Replay, effects: list[Effect] = (), k_f_scale: float = 1.0
         force, torque = replay._forces(effects, rotor_all[k], k_f_scale, sel=k, p=p, v=v, w=w)
         # velocity with the measured attitude at the start of the step (replay.q is shifted so)
         accel = quat_rotate(replay.q[k], force / m) + g
-        w_dot = (torque - torch.cross(w, w @ J.T, dim=-1)) @ J_inv.T
+        w_dot = angular_acceleration(torque, w, J, J_inv)
         v = v + accel * h
         p = p + v * h
         w = w + w_dot * h

@@ -6,7 +6,8 @@ training, five times at 500 Hz as in the firmware). Each rate-controller tick:
 rate PID -> mixer -> first-order motors (rotor speed, discrete lag factor
 dt/T_m as in SimpleFlight; :mod:`sfdeploy.vehicle.motor_response`) -> rotor thrust
 f_i = k_f omega_i^2 and the rotor wrench (:mod:`sfdeploy.vehicle.rotors`), with effects
--> rigid body integrated with ``physics_substeps`` semi-implicit Euler steps.
+-> rigid body (Euler's equation of :mod:`sfdeploy.vehicle.rigid_body`) integrated with
+``physics_substeps`` semi-implicit Euler steps.
 
 Inputs are what the firmware receives: the collective thrust command as a
 motor command fraction (PWM / 65536) and the body-rate setpoint in rad/s FLU.
@@ -43,6 +44,7 @@ from ..types import State
 from ..vehicle import VehicleModel
 from ..effects import Effect, EffectInputs, apply_effects, command_delay, force_effects, make_effect, modelled_voltage
 from ..vehicle.motor_response import lag_factor, lag_step, steady_rotor_speed
+from ..vehicle.rigid_body import angular_acceleration
 from ..vehicle.rotors import RotorWrench, rotor_thrust
 from .rate_control import make_rate_controller
 
@@ -263,10 +265,9 @@ class Simulator:
         specific_force = f_body * self._inv_mass
         accel = quat_rotate(q, specific_force, dim=0) + self._gravity
         if self._diagonal:
-            w_dot = (torque - torch.linalg.cross(w, self._inertia_diag * w, dim=0)) / self._inertia_diag
+            w_dot = angular_acceleration(torque, w, self._inertia_diag, dim=0)
         else:
-            Jw = (self.inertia @ w.T.unsqueeze(-1)).squeeze(-1).T
-            w_dot = (self._inertia_inv @ (torque - torch.linalg.cross(w, Jw, dim=0)).T.unsqueeze(-1)).squeeze(-1).T
+            w_dot = angular_acceleration(torque, w, self.inertia, self._inertia_inv, dim=0)
         h = self._h
         v = torch.addcmul(v, accel, h)
         p = torch.addcmul(p, v, h)

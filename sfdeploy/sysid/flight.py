@@ -22,11 +22,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from ..errors import InputError
 from ..logs import FlightLog
 from ..units import GRAVITY, deg_to_rad, rpm_to_rad_s, seconds_to_milliseconds
 from ..vehicle import VehicleModel
+from ..vehicle.rigid_body import euler_torque
 from ..vehicle.rotor_repair import FailedSensors, failed_sensors, repair_rotor_speeds
 from ..vehicle.rotors import RotorGeometry, inverse_order, match_rotor_order
 from .fit import linear_fit, savgol_smooth_and_derivative
@@ -224,6 +226,11 @@ def _fit_delay(rep: FitReport, s: _Series, airborne: np.ndarray, motors: list[in
     return float(best.mean())
 
 
+def _euler_torque(w: np.ndarray, w_dot: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+    """J w_dot + w x J w (:func:`sfdeploy.vehicle.rigid_body.euler_torque`) on numpy arrays."""
+    return euler_torque(torch.as_tensor(w), torch.as_tensor(w_dot), torch.as_tensor(inertia)).numpy()
+
+
 def _inertia_basis(full: bool) -> list[np.ndarray]:
     basis = [np.diag(e) for e in np.eye(3)]
     if full:
@@ -249,7 +256,7 @@ def _fit_inertia(rep: FitReport, s: _Series, airborne: np.ndarray, geo: LogGeome
     tau_s, _ = savgol_smooth_and_derivative(tau_raw, s.dt, SMOOTH_WINDOW_S)
     basis = _inertia_basis(kind == "full")
     # regressors on the whole grid, high-passed like the torque: slow unmodelled moments drop out
-    regs = [_high_pass(w_dot @ E.T + np.cross(w_s, w_s @ E.T), s.dt) for E in basis]
+    regs = [_high_pass(_euler_torque(w_s, w_dot, E), s.dt) for E in basis]
     tau_hp = _high_pass(tau_s, s.dt)
     edge = int(round(SMOOTH_WINDOW_S / s.dt))
     mask = airborne.copy()
@@ -286,7 +293,7 @@ def _fit_inertia(rep: FitReport, s: _Series, airborne: np.ndarray, geo: LogGeome
         rep.add(FitValue(name, val, std, "kg m^2", fit.rms, "N m", method=f"flight: J w_dot + w x Jw = tau ({kind})",
                          note=note, excited=ok, field=f"inertia[{i0}][{i1}]"))
     J = sum(p * E for p, E in zip(fit.params, basis))
-    unexplained = tau_s[idx - k] - (w_dot[idx] @ J.T + np.cross(w_s[idx], w_s[idx] @ J.T))
+    unexplained = tau_s[idx - k] - _euler_torque(w_s[idx], w_dot[idx], J)
     mean, slow = unexplained.mean(axis=0), unexplained.std(axis=0)
     for a, axis in enumerate("xyz"):
         rep.add(FitValue(f"mean unexplained torque {axis}", float(mean[a]), float(slow[a]), "N m", None, "",
