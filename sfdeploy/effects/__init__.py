@@ -70,17 +70,17 @@ def parse_effects_spec(spec: str) -> dict[str, dict]:
         if ":" in token or "=" not in token:
             current, _, token = token.partition(":")
             if current in out:
-                raise InputError(f"--effects: {current} given twice")
+                raise InputError(f"`effects`: {current} given twice")
             out[current] = {}
             if not token:
                 continue
         if current is None:
-            raise InputError(f"--effects: {token!r} must follow an effect name")
+            raise InputError(f"`effects`: {token!r} must follow an effect name")
         key, _, value = token.partition("=")
         try:
             nums = [float(v) for v in value.split("/")]
         except ValueError:
-            raise InputError(f"--effects: {current}.{key}={value!r} is not a number") from None
+            raise InputError(f"`effects`: {current}.{key}={value!r} is not a number") from None
         out[current][key] = nums[0] if len(nums) == 1 else nums
-    validate_effects(out, field="--effects")
+    validate_effects(out, field="`effects`")
     return out
