@@ -152,6 +152,19 @@ def euler_from_quat_floats(q: tuple[float, float, float, float]) -> tuple[float,
             math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
+def quat_wxyz_to_xyzw(q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    """A quaternion in the library's order (w, x, y, z) -> (x, y, z, w), the order of the Crazyflie's extpose
+    (cflib ``send_extpose``) and of ROS. Floats in, floats out; the rotation is the same."""
+    w, x, y, z = q
+    return x, y, z, w
+
+
+def quat_xyzw_to_wxyz(q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    """The inverse of :func:`quat_wxyz_to_xyzw`: (x, y, z, w) -> (w, x, y, z)."""
+    x, y, z, w = q
+    return w, x, y, z
+
+
 def tilt_angle(q: torch.Tensor) -> torch.Tensor:
     """Angle in rad between the body z axis and world up."""
     w, x, y, _ = q.unbind(-1)

@@ -84,5 +84,35 @@ def milliseconds_to_seconds(ms):
 
 
 def seconds_to_milliseconds(s):
-    """A time in seconds to ms (for reports)."""
+    """A time in s to ms (MAVLink ``time_boot_ms`` stamps, timing figures on status lines and in reports)."""
     return s * 1000.0
+
+
+def microseconds_to_seconds(us):
+    """A time in us (MAVLink ``time_usec`` stamps, message intervals) to seconds."""
+    return us * 1e-6
+
+
+def seconds_to_microseconds(s):
+    """A time in s to us."""
+    return s * 1e6
+
+
+def seconds_to_minutes(s):
+    """A duration in s to minutes (run times people read)."""
+    return s / 60.0
+
+
+def volts_to_millivolts(v):
+    """A battery voltage in V to mV (``pm.vbatMV``, MAVLink SYS_STATUS ``voltage_battery``)."""
+    return v * 1000.0
+
+
+def kilograms_to_grams(kg):
+    """A mass in kg to g (vehicle masses people read)."""
+    return kg * 1000.0
+
+
+def newtons_to_millinewtons(f):
+    """A force in N to mN (also a torque in N m to mN m): the model check's small residuals as people read them."""
+    return f * 1000.0

@@ -65,3 +65,9 @@ def test_quaternion_enu_flu_to_ned_frd():
     lhs = F.quat_rotate(F.quat_enu_flu_to_ned_frd(qs), F.flu_to_frd(v_flu))
     rhs = F.enu_to_ned(F.quat_rotate(qs, v_flu))
     assert torch.allclose(lhs, rhs, atol=1e-5)
+
+
+def test_quaternion_order_wxyz_xyzw_both_ways():
+    q = (0.9, 0.1, -0.2, 0.3)  # (w, x, y, z)
+    assert F.quat_wxyz_to_xyzw(q) == (0.1, -0.2, 0.3, 0.9)
+    assert F.quat_xyzw_to_wxyz(F.quat_wxyz_to_xyzw(q)) == q

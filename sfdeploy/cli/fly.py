@@ -19,6 +19,7 @@ from ..metrics import flight_errors
 from ..paths import DEFAULT_VEHICLE, resolve
 from ..threads import torch_threads
 from ..trajectories import TRAJECTORIES, make_trajectory
+from ..units import seconds_to_milliseconds
 from .common import (add_controller_args, add_effects_arg, add_vehicle_arg, console, controller_from_args,
                      effects_from_args, fmt_m, print_json, vehicle_from_args)
 
@@ -168,6 +169,6 @@ class _Status:
         self._last = now
         h = link.health()
         per = stats.periods[-50:]
-        jitter = (max(per) - min(per)) * 1e3 if per else 0.0
+        jitter = seconds_to_milliseconds(max(per) - min(per)) if per else 0.0
         figures = "  ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in h.items())
         console.print(f"[dim]t={t:6.2f}s  jitter {jitter:.2f} ms  {figures}[/]")

@@ -12,12 +12,13 @@ from rich.table import Table
 from ..errors import InputError
 from ..paths import DEFAULT_VEHICLE, resolve
 from ..threads import torch_threads
+from ..units import newtons_to_millinewtons, seconds_to_milliseconds
 from ..vehicle import save_vehicle
 from rich.console import Console
 
 from .common import add_vehicle_arg, console as _console, err_console, print_json, vehicle_from_args
 
-ROUND = {"N": 1e3, "N m": 1e3}  # shown in mN and mN m
+MILLI_UNITS = {"N": "mN", "N m": "mN m"}  # forces and torques are shown in mN and mN m
 SHORT = {"horizontal force": "force xy", "vertical force": "force z", "roll/pitch torque": "torque xy",
          "yaw torque": "torque z"}
 # the tables need about 120 columns: use them when printing into a file or pipe
@@ -88,11 +89,11 @@ def _log_path(text: str) -> Path:
 
 
 def _num(x: float, unit: str = "") -> str:
-    return f"{x * ROUND.get(unit, 1.0):.3g}"
+    return f"{newtons_to_millinewtons(x) if unit in MILLI_UNITS else x:.3g}"
 
 
 def _unit(unit: str) -> str:
-    return {"N": "mN", "N m": "mN m"}.get(unit, unit)
+    return MILLI_UNITS.get(unit, unit)
 
 
 def _params_text(values: dict, units: bool = True) -> str:
@@ -149,7 +150,7 @@ def _print_check(rep, args, vehicle) -> None:
                   f"({'rotor speeds' if rep.inputs == 'rpm' else 'motor commands'} replayed, force from the "
                   f"{rep.force_source})")
     console.print(f"{rep.samples} samples at {rep.rate_hz:.0f} Hz ({rep.duration:.1f} s); {rep.blocks} blocks of "
-                  f"{rep.block_s * 1e3:.0f} ms in flight; effects in the model: "
+                  f"{seconds_to_milliseconds(rep.block_s):.0f} ms in flight; effects in the model: "
                   f"{', '.join(rep.effects_in_model) or 'none'}")
     for note in rep.notes:
         console.print(f"[yellow]note:[/] {escape(note)}")

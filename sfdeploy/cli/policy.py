@@ -11,6 +11,7 @@ from ..policy import load_policy
 from ..policy.export import checked_export
 from ..policy.checkpoint import actor_from_checkpoint, load_checkpoint
 from ..policy.simpleflight_import import import_simpleflight
+from ..units import kilograms_to_grams
 from .common import add_trust_arg, console, print_json, vehicle_from_args
 
 
@@ -70,7 +71,7 @@ def run_info(args: argparse.Namespace) -> int:
               f"{m.action.thrust_full_scale:.4f} N")
     t.add_row("network", f"actor {m.hidden}, ELU + LayerNorm, tanh output")
     t.add_row("control period", f"{m.control_period} s")
-    t.add_row("vehicle", f"{m.vehicle.name} ({m.vehicle.mass * 1000:.1f} g)")
+    t.add_row("vehicle", f"{m.vehicle.name} ({kilograms_to_grams(m.vehicle.mass):.1f} g)")
     for k, v in m.provenance.items():
         t.add_row(k, str(v))
     console.print(t)

@@ -13,6 +13,7 @@ from rich.table import Table
 
 from ..errors import InputError
 from ..paths import display, resolve
+from ..units import seconds_to_minutes
 from .common import add_vehicle_arg, check_device, console, print_json, vehicle_from_args
 
 
@@ -144,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
                     "eval": {r.case.label: r.summary.to_dict() for r in results[trainer.name]} if results else None})
         return 0
     console.print(f"trained {state.iteration} iterations, {state.frames / 1e6:.1f} M frames in "
-                  f"{state.wall_time / 60:.1f} min -> {display(out)}")
+                  f"{seconds_to_minutes(state.wall_time):.1f} min -> {display(out)}")
     if results:
         table = Table(title=f"sfdeploy eval of {trainer.name} — vehicle {vehicle.name}")
         for col in ("case", "MED x-y (m), mean (std)", "MED 3-D (m)", "z mean (m)", "max error (m)", "failures"):

@@ -35,7 +35,9 @@ import torch
 from ..errors import LinkError
 from ..links.base import Link, StateSample
 from ..types import CTBR, State
-from ..units import deg_to_rad, g_to_mps2, pwm_to_fraction, rpm_to_rad_s
+from ..frames import quat_wxyz_to_xyzw
+from ..units import (deg_to_rad, g_to_mps2, milliseconds_to_seconds, pwm_to_fraction, rpm_to_rad_s,
+                     seconds_to_milliseconds)
 from ..vehicle import VehicleModel
 from . import supervisor
 from .connection import CflibConnection
@@ -241,7 +243,7 @@ class CrazyflieLink(Link):
     def _arrive(self, key: str, stamp: int) -> float:
         now = time.time()
         t_ms = self._block_stats[key].arrive(stamp, now)
-        self._t_vehicle = max(self._t_vehicle or 0.0, t_ms / 1000.0)
+        self._t_vehicle = max(self._t_vehicle or 0.0, milliseconds_to_seconds(t_ms))
         return now
 
     def _on_pv(self, stamp: int, data: dict, _conf) -> None:
@@ -287,7 +289,7 @@ class CrazyflieLink(Link):
             self._t_host = now
         cf = self.conn.cf
         if cf is not None and self.conn.alive:
-            cf.extpos.send_extpose(p[0], p[1], p[2], q[1], q[2], q[3], q[0])
+            cf.extpos.send_extpose(*p, *quat_wxyz_to_xyzw(q))
 
     # -- the Link interface -----------------------------------------------------
     def read_state(self) -> StateSample | None:
@@ -352,7 +354,7 @@ class CrazyflieLink(Link):
         out: dict[str, float | str] = {}
         with self._lock:
             if self._t_host is not None:
-                out["state_age_ms"] = (now - self._t_host) * 1e3
+                out["state_age_ms"] = seconds_to_milliseconds(now - self._t_host)
         self._rates.append((now, self.rx_packets, self.tx_packets))
         t0, rx0, tx0 = self._rates[0]
         if now - t0 > 0.2:
@@ -365,7 +367,7 @@ class CrazyflieLink(Link):
             out["ping_ms"] = self.ping_ms
         if len(self._send_times) > 2:
             gaps = [b - a for a, b in zip(self._send_times, list(self._send_times)[1:])]
-            out["tx_jitter_ms"] = (max(gaps) - min(gaps)) * 1e3
+            out["tx_jitter_ms"] = seconds_to_milliseconds(max(gaps) - min(gaps))
         if self.mocap is not None:
             out["mocap_hz"] = self.mocap.rate()
         if self.conn.callback_errors.count:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..units import fraction_to_pwm, mps2_to_g, rad_s_to_rpm, rad_to_deg
+from ..units import fraction_to_pwm, mps2_to_g, rad_s_to_rpm, rad_to_deg, volts_to_millivolts
 from ..vehicle import VehicleModel
 from . import crtp
 
@@ -139,7 +139,7 @@ LOG_VARIABLES: list[LogVariable] = [
     *_vec("motor", "m1 m2 m3 m4", "uint16", lambda r, i: float(fraction_to_pwm(r.motors[i]))),
     *_vec("rpm", "m1 m2 m3 m4", "uint16", lambda r, i: float(rad_s_to_rpm(r.rotor_speed[i]))),
     LogVariable("pm", "vbat", "float", lambda r: r.vbat),
-    LogVariable("pm", "vbatMV", "uint16", lambda r: r.vbat * 1000.0),
+    LogVariable("pm", "vbatMV", "uint16", lambda r: volts_to_millivolts(r.vbat)),
     *_vec("kalman", "varPX varPY varPZ", "float", lambda r, i: r.kalman_var),
     *_vec("locSrv", "x y z qx qy qz qw", "float", lambda r, i: r.extpose[i]),
     LogVariable("supervisor", "info", "uint16", lambda r: float(r.supervisor)),

@@ -29,6 +29,7 @@ from ..links.base import Link, StateSample
 from ..logs.flight_log import FlightLogWriter
 from ..trajectories.plan import FlightPlan
 from ..types import CTBR
+from ..units import seconds_to_milliseconds
 from .interrupts import StopSignals, signal_name, stop_reason
 from .safety import SafetyMonitor
 
@@ -44,8 +45,8 @@ class LoopStats:
     def summary(self) -> dict[str, float]:
         if not self.periods:
             return {}
-        per = np.asarray(self.periods) * 1e3
-        lat = np.asarray(self.latencies) * 1e3 if self.latencies else np.zeros(1)
+        per = seconds_to_milliseconds(np.asarray(self.periods))
+        lat = seconds_to_milliseconds(np.asarray(self.latencies)) if self.latencies else np.zeros(1)
         return {"period_p50_ms": float(np.percentile(per, 50)), "period_p99_ms": float(np.percentile(per, 99)),
                 "period_max_ms": float(per.max()), "deadline_misses": self.deadline_misses,
                 "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99))}

@@ -54,7 +54,8 @@ from ..errors import InputError, LinkError
 from ..frames import flu_to_frd, frd_to_flu, state_ned_frd_to_enu_flu
 from ..links.base import Link, StateSample
 from ..types import CTBR, State
-from ..units import deg_to_rad, millivolts_to_volts
+from ..units import (deg_to_rad, microseconds_to_seconds, milliseconds_to_seconds, millivolts_to_volts,
+                     seconds_to_milliseconds)
 from ..vehicle import VehicleModel
 from .mavlink_io import (AUTOPILOT_COMPID, AUTOPILOT_SYSID, BODY_RATE_TYPE_MASK, MAIN_AUTO, MAIN_OFFBOARD,
                          MODE_LAND, MODE_OFFBOARD, ONBOARD_COMPID, ONBOARD_SYSID, SUB_LAND, CommandSender,
@@ -360,14 +361,14 @@ class Px4Link(Link):
             self._on_heartbeat(msg)
         elif kind == "ODOMETRY" and self._source == "ODOMETRY":
             self._publish(msg, (msg.x, msg.y, msg.z), msg.q, (msg.vx, msg.vy, msg.vz),
-                          (msg.rollspeed, msg.pitchspeed, msg.yawspeed), msg.time_usec * 1e-6,
+                          (msg.rollspeed, msg.pitchspeed, msg.yawspeed), microseconds_to_seconds(msg.time_usec),
                           velocity_in_body=msg.child_frame_id == mavlink.MAV_FRAME_BODY_FRD)
         elif kind == "ATTITUDE_QUATERNION":
             self._attitude = msg
         elif kind == "LOCAL_POSITION_NED" and self._source != "ODOMETRY" and self._attitude is not None:
             a = self._attitude
             self._publish(msg, (msg.x, msg.y, msg.z), (a.q1, a.q2, a.q3, a.q4), (msg.vx, msg.vy, msg.vz),
-                          (a.rollspeed, a.pitchspeed, a.yawspeed), msg.time_boot_ms * 1e-3)
+                          (a.rollspeed, a.pitchspeed, a.yawspeed), milliseconds_to_seconds(msg.time_boot_ms))
         elif kind == "SYS_STATUS" and msg.voltage_battery not in (0, 65535):
             self._vbat = millivolts_to_volts(msg.voltage_battery)
         elif kind == "EXTENDED_SYS_STATE":
@@ -461,7 +462,7 @@ class Px4Link(Link):
                 self._fault = reason + (f" ({text})" if text else "")
 
     def _send_setpoint(self, conn, thrust: float, rates_frd: tuple[float, float, float]) -> None:
-        ms = int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
+        ms = int(seconds_to_milliseconds(time.monotonic() - self._t0)) & 0xFFFFFFFF
         conn.mav.set_attitude_target_send(ms, AUTOPILOT_SYSID, AUTOPILOT_COMPID, BODY_RATE_TYPE_MASK,
                                           [1.0, 0.0, 0.0, 0.0], *rates_frd, thrust)
 
@@ -565,7 +566,7 @@ class Px4Link(Link):
         if any(rejected):
             out["rejected"] = ", ".join(x for x in rejected if x)
         if sample is not None:
-            out["state_age_ms"] = (time.time() - sample.t_host) * 1e3
+            out["state_age_ms"] = seconds_to_milliseconds(time.time() - sample.t_host)
         if self._vbat is not None:
             out["vbat"] = self._vbat
         return out

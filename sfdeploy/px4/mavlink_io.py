@@ -33,6 +33,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..errors import InputError, LinkError
+from ..units import seconds_to_microseconds
 
 log = logging.getLogger("sfdeploy.px4")
 
@@ -343,7 +344,8 @@ class CommandSender:
 
     def set_message_interval(self, msg_id: int, rate_hz: float, timeout: float = 0.5) -> int | None:
         """MAV_CMD_SET_MESSAGE_INTERVAL: p1 the message id, p2 the interval in us (p3, p4, p7 zero); its result."""
-        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [msg_id, 1e6 / rate_hz], timeout)
+        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [msg_id, seconds_to_microseconds(1.0 / rate_hz)],
+                            timeout)
 
     def command(self, command: int, params: Sequence[float], timeout: float = 0.5, retries: int = 2) -> int | None:
         """Send and wait for the ACK: the MAV_RESULT, or None if none came after ``retries`` resends."""

@@ -54,6 +54,7 @@ from ..sim.peer import FaultConfig, LinkFaults, SimulatedPeer
 from ..sim.realtime import RealtimeVehicle, Snapshot
 from ..sim.stepping import Stepper
 from ..trajectories import Trajectory
+from ..units import microseconds_to_seconds, seconds_to_microseconds, seconds_to_milliseconds, volts_to_millivolts
 from ..vehicle import VehicleModel
 from ..vehicle.thrust_map import px4_thrust_curve, px4_thrust_curve_inverse
 from .mavlink_io import (AUTOPILOT_COMPID, AUTOPILOT_SYSID, BODY_RATE_TYPE_MASK, FORCE_ARM_DISARM, MAIN_AUTO,
@@ -325,7 +326,7 @@ class Px4SimPeer(SimulatedPeer):
         body = self.config.velocity_frame == "body"
         s = snap.state
         p, q, v, w = (x.tolist() for x in state_enu_flu_to_ned_frd(s.p[0], s.q[0], s.v[0], s.w[0], body))
-        us, ms = int(snap.t * 1e6), int(snap.t * 1e3)
+        us, ms = int(seconds_to_microseconds(snap.t)), int(seconds_to_milliseconds(snap.t))
         for m in due:
             self._last_sent[m] = now
             if m == mavlink.MAVLINK_MSG_ID_ODOMETRY:
@@ -341,7 +342,7 @@ class Px4SimPeer(SimulatedPeer):
                 acc = flu_to_frd(snap.specific_force).tolist()
                 conn.mav.highres_imu_send(us, *acc, *w, 0.0, 0.0, 0.0, 1013.0, 0.0, 0.0, 25.0, 0b111111)
             elif m == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
-                mv = int(round(self._faults.reported_vbat(float(s.vbat[0])) * 1000.0))
+                mv = int(round(volts_to_millivolts(self._faults.reported_vbat(float(s.vbat[0])))))
                 conn.mav.sys_status_send(0, 0, 0, 0, mv, -1, -1, 0, 0, 0, 0, 0, 0)
             elif m == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
                 landed = mavlink.MAV_LANDED_STATE_ON_GROUND if self._c.landed else mavlink.MAV_LANDED_STATE_IN_AIR
@@ -413,7 +414,7 @@ class Px4SimPeer(SimulatedPeer):
                 if interval < 0 or (interval == 0 and mid not in DEFAULT_STREAMS):
                     c.streams.pop(mid, None)
                 else:
-                    c.streams[mid] = 1.0 if interval == 0 else max(interval * 1e-6, self.sim.dt)
+                    c.streams[mid] = 1.0 if interval == 0 else max(microseconds_to_seconds(interval), self.sim.dt)
                 return mavlink.MAV_RESULT_ACCEPTED
             if cmd == mavlink.MAV_CMD_DO_SET_MODE:
                 main, sub = int(p[1]), int(p[2])
