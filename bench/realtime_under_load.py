@@ -1,0 +1,85 @@
+"""The real-time tests (marker ``realtime``: cflib over UDP, MAVLink, signals) N times beside a busy loop per core.
+
+Issue 11's acceptance run: while one Python busy loop per core (normal scheduler, nice 0) keeps the machine
+saturated, run ``python -m pytest -q -m realtime`` ``--runs`` times in a row and count the runs and the tests
+that failed. Prints one line per run (passed, failed, seconds, load average) and, with ``--write``, the
+section "Real-time tests under load" of docs/benchmarks.md.
+
+    python bench/realtime_under_load.py --runs 10 --write
+    python bench/realtime_under_load.py --runs 1 -- tests/test_px4_link.py   # pytest arguments after --
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from benchdoc import machine_line, write_section
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _busy() -> None:
+    while True:
+        pass
+
+
+def _run_tests(pytest_args: list[str]) -> tuple[int, int, list[str], float]:
+    """One pytest run: (passed, failed, names of the failed tests, seconds)."""
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-m", "realtime", "-p", "no:cacheprovider",
+                          *pytest_args], cwd=ROOT, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    tail = out.stdout[-4000:]
+    passed = int(m.group(1)) if (m := re.search(r"(\d+) passed", tail)) else 0
+    failed = sum(int(x) for x in re.findall(r"(\d+) (?:failed|error)", tail))
+    names = re.findall(r"^(?:FAILED|ERROR) (\S+)", out.stdout, flags=re.M)
+    return passed, failed, names, wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--busy", type=int, default=os.cpu_count(), help="busy-loop processes (default: one per core)")
+    ap.add_argument("--write", action="store_true", help="write the section of docs/benchmarks.md")
+    ap.add_argument("pytest_args", nargs="*", help="after --: test files or -k expressions")
+    args = ap.parse_args()
+    started = machine_line(threads=1)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                            text=True).stdout.strip()
+    loops = [multiprocessing.Process(target=_busy, daemon=True) for _ in range(args.busy)]
+    for p in loops:
+        p.start()
+    rows, failed_runs = [], 0
+    try:
+        for i in range(args.runs):
+            passed, failed, names, wall = _run_tests(args.pytest_args)
+            load = os.getloadavg()[0]
+            failed_runs += failed > 0
+            line = f"run {i + 1}: {passed} passed, {failed} failed in {wall:.0f} s, load {load:.1f}"
+            print(line + (f" ({', '.join(names)})" if names else ""), flush=True)
+            rows.append(f"| {i + 1} | {passed} | {failed} | {wall:.0f} | {load:.1f} | {', '.join(names) or '-'} |")
+    finally:
+        for p in loops:
+            p.kill()
+    summary = f"{failed_runs} of {args.runs} runs had a failure"
+    print(summary)
+    if args.write:
+        body = "\n".join([
+            "## Real-time tests under load", "",
+            f"`python bench/realtime_under_load.py --runs {args.runs} --write` at {commit}: "
+            f"`python -m pytest -q -m realtime` {args.runs} times in a row beside {args.busy} Python busy loops "
+            f"(nice 0, one per core). {started}; the load column is the 1-minute load average after each run.",
+            "", "| run | passed | failed | s | load | failed tests |", "|---|---|---|---|---|---|", *rows, "",
+            f"**{summary}.**"])
+        write_section("## Real-time tests under load", body)
+
+
+if __name__ == "__main__":
+    main()
