@@ -30,12 +30,13 @@ def _busy() -> None:
         pass
 
 
-def _run_tests(pytest_args: list[str]) -> tuple[int, int, list[str], float]:
-    """One pytest run: (passed, failed, names of the failed tests, seconds)."""
+def _run_tests(pytest_args: list[str], keep: Path) -> tuple[int, int, list[str], float]:
+    """One pytest run, its output kept in ``keep``: (passed, failed, names of the failed tests, seconds)."""
     t0 = time.perf_counter()
     out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-m", "realtime", "-p", "no:cacheprovider",
                           *pytest_args], cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    keep.write_text(out.stdout + out.stderr)
     tail = out.stdout[-4000:]
     passed = int(m.group(1)) if (m := re.search(r"(\d+) passed", tail)) else 0
     failed = sum(int(x) for x in re.findall(r"(\d+) (?:failed|error)", tail))
@@ -48,6 +49,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--busy", type=int, default=os.cpu_count(), help="busy-loop processes (default: one per core)")
     ap.add_argument("--write", action="store_true", help="write the section of docs/benchmarks.md")
+    ap.add_argument("--keep", default="realtime_under_load", help="folder for each run's pytest output")
     ap.add_argument("pytest_args", nargs="*", help="after --: test files or -k expressions")
     args = ap.parse_args()
     started = machine_line(threads=1)
@@ -56,10 +58,12 @@ def main() -> None:
     loops = [multiprocessing.Process(target=_busy, daemon=True) for _ in range(args.busy)]
     for p in loops:
         p.start()
+    keep = Path(args.keep)
+    keep.mkdir(parents=True, exist_ok=True)
     rows, failed_runs = [], 0
     try:
         for i in range(args.runs):
-            passed, failed, names, wall = _run_tests(args.pytest_args)
+            passed, failed, names, wall = _run_tests(args.pytest_args, keep / f"run{i + 1}.txt")
             load = os.getloadavg()[0]
             failed_runs += failed > 0
             line = f"run {i + 1}: {passed} passed, {failed} failed in {wall:.0f} s, load {load:.1f}"
