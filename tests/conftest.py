@@ -10,6 +10,10 @@ from sfdeploy.paths import DEFAULT_POLICY, DEFAULT_VEHICLE, REFERENCE_DIR, SIMPL
 
 torch.set_num_threads(1)
 
+# A shell starts background jobs with SIGINT ignored, and Python then leaves it ignored: the in-process Ctrl-C
+# tests would fly on ("plan complete"). Ctrl-C raises KeyboardInterrupt here however pytest was started.
+signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 def pytest_collection_modifyitems(config, items):
     """Tests marked ``gpu`` run only where CUDA is available."""

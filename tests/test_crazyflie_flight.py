@@ -97,7 +97,12 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
                         env=env)
     finally:
         server.send_signal(signal.SIGINT)
-        out, _ = server.communicate(timeout=10)
+        try:
+            out, _ = server.communicate(timeout=10)
+        finally:  # never leave a real-time simulator running for the tests after this one
+            if server.poll() is None:
+                server.kill()
+                server.wait()
     sim = _sfdeploy("fly", "--traj", "figure8", "--takeoff", "--laps", "1", "--json", "--no-plot", "-o", str(tmp_path),
                     "--name", "sim")
     r_udp, r_sim = json.loads(udp.stdout), json.loads(sim.stdout)

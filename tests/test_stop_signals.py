@@ -226,3 +226,30 @@ def test_while_the_loop_runs_a_signal_is_polled_not_raised():
         with pytest.raises(OperatorStop) as e:
             stops.check()
         assert e.value.exit_code == 129
+
+
+# -- the simulated peers stop on a signal too ------------------------------------------------------------
+def _ignore_sigint() -> None:
+    """What a shell does to a background job: SIGINT ignored (Python then leaves it ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize("server, signum, stopped", [
+    ("sim-server", signal.SIGINT, "sim-server: stopped"), ("sim-server", signal.SIGTERM, "sim-server: stopped"),
+    ("px4-sim", signal.SIGINT, "px4-sim stopped"), ("px4-sim", signal.SIGTERM, "px4-sim stopped")])
+def test_a_simulated_peer_started_in_the_background_stops_on_sigint_and_sigterm(server, signum, stopped):
+    """A peer started with SIGINT ignored (`sfdeploy sim-server &` in a script) still stops cleanly on SIGINT and
+    on SIGTERM: its summary line, exit 0, within 10 s (a peer that ignored them was left running, at real-time
+    priority, under every later test)."""
+    args = ("--port", str(free_udp_port())) + (("--quiet",) if server == "sim-server" else ("--json",))
+    proc = subprocess.Popen(sfdeploy_cmd(server, *args), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=ENV, preexec_fn=_ignore_sigint)
+    try:
+        assert proc.stdout.readline()  # it is up: its first line
+        proc.send_signal(signum)
+        out, _ = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0 and stopped in out, out

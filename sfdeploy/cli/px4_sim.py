@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from ..flight.interrupts import StopSignals
 from ..paths import CALIBRATION_DIR
 from .common import add_effects_arg, add_fault_args, console, effects_from_args, faults_from_args, vehicle_from_args
 
@@ -65,14 +66,15 @@ def run(args: argparse.Namespace) -> int:
     peer = Px4SimPeer(vehicle, f"udpout:{args.host}:{args.port}", config, effects=effects_from_args(args.effects, vehicle),
                       seed=args.seed, rate_hz=args.rate_hz, compile=args.compile,
                       key=None if args.mavlink_key is None else signing_key(args.mavlink_key), faults=faults)
-    if not args.json:
-        console.print(f"px4-sim: {vehicle.name} sending to udp {args.host}:{args.port}; COM_OF_LOSS_T "
-                      f"{config.offboard_loss_timeout:g} s -> {config.offboard_loss_action}; "
-                      f"{'signed (MAVLink 2 signing)' if peer.signed else 'unsigned'}; faults: {faults.describe()}; "
-                      "Ctrl-C to stop")
-    try:
-        peer.serve(args.duration, on_status=None if args.json else _print_status, status_period=5.0,
-                   on_event=_json_event if args.json else _print_event)
+    try:  # SIGTERM and SIGHUP stop it as Ctrl-C does, also when started in the background (SIGINT ignored)
+        with StopSignals():
+            if not args.json:
+                console.print(f"px4-sim: {vehicle.name} sending to udp {args.host}:{args.port}; COM_OF_LOSS_T "
+                              f"{config.offboard_loss_timeout:g} s -> {config.offboard_loss_action}; "
+                              f"{'signed (MAVLink 2 signing)' if peer.signed else 'unsigned'}; "
+                              f"faults: {faults.describe()}; Ctrl-C to stop")
+            peer.serve(args.duration, on_status=None if args.json else _print_status, status_period=5.0,
+                       on_event=_json_event if args.json else _print_event)
     except KeyboardInterrupt:
         pass
     if peer.failure is not None:

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from ..errors import InputError
+from ..flight.interrupts import StopSignals
 from .common import (add_effects_arg, add_fault_args, add_vehicle_arg, console, effects_from_args, faults_from_args,
                      vehicle_from_args)
 
@@ -59,8 +60,6 @@ def run(args: argparse.Namespace) -> int:
     peer = SimCrazyflie(vehicle, host=args.host, port=args.port, faults=faults, seed=args.seed,
                         effects=effects_from_args(args.effects, vehicle), start=_start(args.start),
                         dt=1.0 / _rate(args.rate_hz))
-    console.print(f"sim-server: simulated Crazyflie ({vehicle.name}) on {peer.uri}, rate loop {args.rate_hz:g} Hz, "
-                  f"faults: {faults.describe()}", soft_wrap=True)
 
     reported = {"malformed": 0}
 
@@ -71,8 +70,12 @@ def run(args: argparse.Namespace) -> int:
             console.print(f"sim-server: {pr.stats['malformed']} malformed packets dropped, the last: "
                           f"{pr.last_malformed}", soft_wrap=True, markup=False, style="yellow")
 
-    try:
-        peer.serve(args.duration, on_status=None if args.quiet else status)
+    try:  # SIGTERM and SIGHUP stop it as Ctrl-C does, also when started in the background (SIGINT ignored)
+        with StopSignals():
+            peer.start()  # the banner says it is ready
+            console.print(f"sim-server: simulated Crazyflie ({vehicle.name}) on {peer.uri}, rate loop "
+                          f"{args.rate_hz:g} Hz, faults: {faults.describe()}", soft_wrap=True)
+            peer.serve(args.duration, on_status=None if args.quiet else status)
     except KeyboardInterrupt:
         pass
     died = " (died as asked)" if peer.event_time("died") else ""
