@@ -95,8 +95,9 @@ def quat_rotate_inverse(q: torch.Tensor, v: torch.Tensor, dim: int = -1) -> torc
     return _rotate(q, v, -1.0, dim)
 
 
-def quat_integrate(q: torch.Tensor, omega_body: torch.Tensor, dt: float, dim: int = -1) -> torch.Tensor:
-    """Advance q by a constant body rate omega_body (rad/s, FLU) for dt seconds (exact exponential map).
+def quat_integrate(q: torch.Tensor, omega_body: torch.Tensor, dt: float | torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """Advance q by a constant body rate omega_body (rad/s, FLU) for dt seconds (exact exponential map; a
+    tensor ``dt`` broadcasts against the rate, e.g. one step per row).
 
     q * (cos(a), sin(a) omega / |omega|) with the half angle a = |omega| dt / 2, written with
     sin(a)/a = sinc(a / pi) so that it stays exact at zero rate; then normalized.

@@ -169,3 +169,15 @@ def test_euler_equation_by_hand_and_both_ways_in_every_layout():
     diag = torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64)
     assert torch.allclose(angular_acceleration(euler_torque(w, w_dot, J), w, diag), w_dot)
     assert torch.allclose(angular_acceleration(euler_torque(w, w_dot, J).T, w.T, diag[:, None], dim=0).T, w_dot)
+
+
+def test_semi_implicit_euler_step_by_hand():
+    from sfdeploy.vehicle.rigid_body import semi_implicit_euler
+
+    p, v = torch.zeros(1, 3), torch.tensor([[1.0, 0.0, 0.0]])
+    q, w = torch.tensor([[1.0, 0.0, 0.0, 0.0]]), torch.zeros(1, 3)
+    accel, w_dot = torch.tensor([[0.0, 0.0, 2.0]]), torch.tensor([[0.0, 0.0, math.pi]])
+    p, v, q, w = semi_implicit_euler(p, v, q, w, accel, w_dot, torch.tensor(0.5))
+    assert v.tolist() == [[1.0, 0.0, 1.0]] and p.tolist() == [[0.5, 0.0, 0.5]]  # position with the new velocity
+    assert w[0, 2].item() == pytest.approx(math.pi / 2)
+    assert float(quat_angle(q)) == pytest.approx(math.pi / 4) and q[0, 3].item() > 0  # yawed by w h, left

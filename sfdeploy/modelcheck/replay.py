@@ -30,12 +30,12 @@ import torch
 
 from ..effects import Effect, EffectInputs, apply_effects, command_delay, force_effects, modelled_voltage
 from ..errors import InputError
-from ..frames import quat_angle, quat_conj, quat_integrate, quat_mul, quat_rotate, quat_rotate_inverse
+from ..frames import quat_angle, quat_conj, quat_mul, quat_rotate, quat_rotate_inverse
 from ..logs.flight_log import FlightLog
 from ..units import GRAVITY, rad_s_to_rpm, rad_to_deg, rpm_to_rad_s
 from ..vehicle import VehicleModel
 from ..vehicle.motor_response import lag_factor, lag_response, steady_rotor_speed
-from ..vehicle.rigid_body import angular_acceleration, euler_torque
+from ..vehicle.rigid_body import angular_acceleration, euler_torque, semi_implicit_euler
 from ..vehicle.rotor_repair import failed_sensors, repair_rotor_speeds
 from ..vehicle.rotors import RotorWrench, match_rotor_order, rotor_thrust
 
@@ -405,10 +405,7 @@ def open_loop(replay: Replay, effects: list[Effect] = (), k_f_scale: float = 1.0
         # velocity with the measured attitude at the start of the step (replay.q is shifted so)
         accel = quat_rotate(replay.q[k], force / m) + g
         w_dot = angular_acceleration(torque, w, J, J_inv)
-        v = v + accel * h
-        p = p + v * h
-        w = w + w_dot * h
-        q = quat_integrate(q, w * h, 1.0)  # the rotation by w h (per-row step)
+        p, v, q, w = semi_implicit_euler(p, v, q, w, accel, w_dot, h)  # per-row step h
     end = s0 + steps
     v_err = (v - measured["v"][end]).numpy()
     dq = quat_mul(quat_conj(measured["q"][end]), q)

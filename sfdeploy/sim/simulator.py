@@ -44,7 +44,7 @@ from ..types import State
 from ..vehicle import VehicleModel
 from ..effects import Effect, EffectInputs, apply_effects, command_delay, force_effects, make_effect, modelled_voltage
 from ..vehicle.motor_response import lag_factor, lag_step, steady_rotor_speed
-from ..vehicle.rigid_body import angular_acceleration
+from ..vehicle.rigid_body import angular_acceleration, semi_implicit_euler
 from ..vehicle.rotors import RotorWrench, rotor_thrust
 from .rate_control import make_rate_controller
 
@@ -268,11 +268,7 @@ class Simulator:
             w_dot = angular_acceleration(torque, w, self._inertia_diag, dim=0)
         else:
             w_dot = angular_acceleration(torque, w, self.inertia, self._inertia_inv, dim=0)
-        h = self._h
-        v = torch.addcmul(v, accel, h)
-        p = torch.addcmul(p, v, h)
-        w = torch.addcmul(w, w_dot, h)
-        q = quat_integrate(q, w, self.dt_rate / self.physics_substeps, dim=0)
+        p, v, q, w = semi_implicit_euler(p, v, q, w, accel, w_dot, self._h, dim=0)
         if self.ground:
             # a flat ground at z = 0: no penetration; a vehicle on the ground neither slides nor spins
             on_ground = torch.lt(p[2:3], self._zero)
