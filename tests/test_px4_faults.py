@@ -135,14 +135,14 @@ def test_delay_adds_latency_both_ways(air):
 
 
 def test_battery_reading_and_death_and_serve_ends_with_it(air):
-    peer, port = _peer(air, vbat=13.1, die_at=0.8)
+    peer, port = _peer(air, vbat=13.5, die_at=0.8)
     events: list[str] = []
     server = threading.Thread(target=peer.serve, kwargs={"on_event": lambda t, text: events.append(text)})
     server.start()
     link = Px4Link(f"udpin:127.0.0.1:{port}", air)
     try:
         link.connect()
-        assert link.read_state().extras["vbat"] == pytest.approx(13.1)  # SYS_STATUS says what the fault says
+        assert link.read_state().extras["vbat"] == pytest.approx(13.5)  # SYS_STATUS says what the fault says
         stream = _Stream(link, air, 1.8)
         server.join(2.0)
     finally:
@@ -152,6 +152,18 @@ def test_battery_reading_and_death_and_serve_ends_with_it(air):
     assert _event_time(peer, "^died$") - _event_time(peer, "^takeoff$") == pytest.approx(0.8, abs=0.05)
     assert events[0].startswith("px4-sim up") and "died" in events and events[-1].startswith("px4-sim stopped")
     assert time.monotonic() - stream.arrivals[-1] > 0.8  # no state since it died
+
+
+def test_an_implausible_battery_reading_is_refused_before_arming(air):
+    """13.1 V is below the Air's plausible 13.2..16.9 V: the link does not map thrust with it (nor with the nominal
+    voltage instead), so it does not arm."""
+    peer, port = _peer(air, vbat=13.1)
+    link = Px4Link(f"udpin:127.0.0.1:{port}", air)
+    with peer:
+        with pytest.raises(LinkError, match=r"battery voltage.*implausible battery reading 13\.10 V \(expected "
+                                            r"13\.2\.\.16\.9 V\).*not arming"):
+            link.connect()
+        assert not peer.status()["armed"] and peer.status()["setpoints"] == 0
 
 
 def test_px4_sim_takes_the_fault_options_and_refuses_bad_ones(capsys):

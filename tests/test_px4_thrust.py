@@ -15,6 +15,7 @@ from sfdeploy.vehicle.model import vehicle_from_dict
 from sfdeploy.vehicle.thrust_map import px4_thrust_curve, px4_thrust_curve_inverse
 
 AIR = CALIBRATION_DIR / "air.yaml"
+V = 15.2  # the Air's nominal battery voltage
 
 
 @pytest.fixture(scope="module")
@@ -59,24 +60,24 @@ def test_mapping_is_linear_when_thr_mdl_fac_matches(air):
     m = px4_thrust_for(air)
     assert m.thr_mdl_fac == 0.6786
     T = torch.tensor([0.0, 5.0, 11.772, 40.0, 76.229], dtype=torch.float64)
-    assert torch.allclose(m.to_normalized(T), T / 76.229, atol=1e-5)
+    assert torch.allclose(m.to_normalized(T, V), T / 76.229, atol=1e-5)
     assert m.hover_thrust() == pytest.approx(11.772 / 76.229, abs=1e-5)
     assert m.px4_params()["MPC_THR_HOVER"] == pytest.approx(0.1544, abs=1e-4)
-    assert torch.allclose(m.to_newtons(m.to_normalized(T)), T, atol=1e-6)
+    assert torch.allclose(m.to_newtons(m.to_normalized(T, V), V), T, atol=1e-6)
     # beyond full thrust it saturates at 1
-    assert float(m.to_normalized(torch.tensor(100.0))) == pytest.approx(1.0, abs=1e-12)
+    assert float(m.to_normalized(torch.tensor(100.0), V)) == pytest.approx(1.0, abs=1e-12)
 
 
 def test_mapping_compensates_the_battery_and_follows_another_thr_mdl_fac(air):
     m = px4_thrust_for(air)
     weight = torch.tensor(air.weight)
     # a sagging battery needs more normalised thrust for the same N: (15.2 / 14.0)^1.6942 more
-    assert float(m.to_normalized(weight, 14.0) / m.to_normalized(weight)) == pytest.approx((15.2 / 14.0) ** 1.6942)
+    assert float(m.to_normalized(weight, 14.0) / m.to_normalized(weight, V)) == pytest.approx((15.2 / 14.0) ** 1.6942)
     # PX4 left at THR_MDL_FAC 0 while the motors are quadratic-ish: t is then the motor output itself
     m0 = px4_thrust_for(air, thr_mdl_fac=0.0)
     u_hover = collective_thrust_to_command(weight, air, 15.2)
-    assert float(m0.to_normalized(weight)) == pytest.approx(float(u_hover), abs=1e-6)
-    assert float(m0.to_newtons(m0.to_normalized(weight))) == pytest.approx(air.weight, rel=1e-6)
+    assert float(m0.to_normalized(weight, V)) == pytest.approx(float(u_hover), abs=1e-6)
+    assert float(m0.to_newtons(m0.to_normalized(weight, V), V)) == pytest.approx(air.weight, rel=1e-6)
 
 
 def test_mapping_round_trips_through_its_file_form(air):
@@ -87,3 +88,15 @@ def test_mapping_round_trips_through_its_file_form(air):
         Px4Thrust.from_dict({**m.to_dict(), "thr_mdl_fac": 2.0})
     with pytest.raises(InputError, match="missing or malformed"):
         Px4Thrust.from_dict({"n_motors": 4})
+
+
+def test_the_linear_mapping_is_one_division_and_the_two_step_mapping_agrees_with_it(air):
+    """With THR_MDL_FAC = the motors' factor, t = T / T_max directly; through the motor output and PX4's curve
+    (what a THR_MDL_FAC 1e-9 away does) the same numbers come out."""
+    m = px4_thrust_for(air)
+    near = px4_thrust_for(air, thr_mdl_fac=m.thr_mdl_fac + 1e-9)
+    assert m.linear and not near.linear
+    T = torch.linspace(0.0, 90.0, 19, dtype=torch.float64)
+    for v in (13.5, 15.2, 16.5):
+        assert torch.allclose(m.to_normalized(T, v), near.to_normalized(T, v), atol=1e-8)
+        assert torch.allclose(m.to_newtons(m.to_normalized(T, v), v), T.clamp(max=m.max_thrust(v)), atol=1e-9)

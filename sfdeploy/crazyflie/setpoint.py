@@ -27,6 +27,7 @@ from ..errors import SafetyStop
 from ..types import CTBR
 from ..units import deg_to_rad, fraction_to_pwm, pwm_to_fraction, rad_to_deg
 from ..vehicle import VehicleModel
+from ..vehicle.battery import check_battery
 from ..vehicle.commands import collective_thrust_to_command
 
 ARG_SIGNS = (1.0, 1.0, -1.0)
@@ -49,19 +50,6 @@ class LegacySetpoint:
     pitch: float
     yawrate: float
     thrust: int
-
-
-def check_battery(vbat: float | None, vehicle: VehicleModel) -> float:
-    """The measured battery voltage (V) if it is plausible for ``vehicle``; raises SafetyStop otherwise.
-
-    A 0 V or out-of-range reading means a broken sensor or a dying battery: a
-    voltage-compensated thrust map would turn it into full thrust, so it is refused.
-    """
-    lo, hi = vehicle.battery_range
-    if vbat is None or not math.isfinite(vbat) or not lo <= vbat <= hi:
-        shown = "none" if vbat is None else f"{vbat:.2f} V"
-        raise SafetyStop(f"implausible battery reading {shown} (expected {lo}..{hi} V): refusing to map thrust")
-    return float(vbat)
 
 
 def ctbr_to_legacy(cmd: CTBR, vehicle: VehicleModel, vbat: float | None) -> LegacySetpoint:

@@ -65,7 +65,7 @@ def check_bundle(bundle: str | Path, samples: int = 256, seed: int = 0) -> dict:
     start = track.start()
     hover = State(p=start, q=torch.tensor([[1.0, 0.0, 0.0, 0.0]]), v=torch.zeros(1, 3), w=torch.zeros(1, 3))
     cmd = PolicyController(policy).act(hover, track, torch.zeros(1, dtype=torch.float64))
-    t = float(thrust.to_normalized(cmd.thrust[0]))
+    t = float(thrust.to_normalized(cmd.thrust[0], thrust.battery_nominal))
     if not (bool(cmd.is_finite().all()) and 0.0 <= t <= 1.0 and math.isfinite(t)):
         raise InputError(f"bundle {bundle}: the hover command {cmd.as_tensor()[0].tolist()} is not usable")
     return {"samples": samples, "finite": True, "action_min": float(actions.min()), "action_max": float(actions.max()),

@@ -10,7 +10,9 @@ for more than 1 s, asks for OFFBOARD and arms. A refusal ends connect() with a L
 what PX4 answered; after a refused OFFBOARD nothing is armed.
 
 send(): CTBR -> SET_ATTITUDE_TARGET with type_mask 128. Thrust in N becomes PX4's normalised thrust
-through :mod:`sfdeploy.px4.thrust` at the reported battery voltage; body rates go FLU -> FRD and are
+through :mod:`sfdeploy.px4.thrust` at the battery voltage PX4 reports (SYS_STATUS), which must be plausible
+for the vehicle (its battery range): a missing or implausible reading is a SafetyStop, as on the
+Crazyflie, and connect() refuses to arm without one; body rates go FLU -> FRD and are
 clipped here to PX4's own rate limits (MC_ROLLRATE_MAX = MC_PITCHRATE_MAX = 220 deg/s,
 MC_YAWRATE_MAX = 200 deg/s), since PX4 does not clip offboard rates.
 
@@ -50,13 +52,14 @@ from dataclasses import dataclass
 
 import torch
 
-from ..errors import InputError, LinkError
+from ..errors import InputError, LinkError, SafetyStop
 from ..frames import flu_to_frd, frd_to_flu, state_ned_frd_to_enu_flu
 from ..links.base import Link, StateSample
 from ..types import CTBR, State
 from ..units import (deg_to_rad, microseconds_to_seconds, milliseconds_to_seconds, millivolts_to_volts,
                      seconds_to_milliseconds)
 from ..vehicle import VehicleModel
+from ..vehicle.battery import check_battery
 from .mavlink_io import (AUTOPILOT_COMPID, AUTOPILOT_SYSID, BODY_RATE_TYPE_MASK, MAIN_AUTO, MAIN_OFFBOARD,
                          MODE_LAND, MODE_OFFBOARD, ONBOARD_COMPID, ONBOARD_SYSID, SUB_LAND, CommandSender,
                          MavlinkWorker, log, mavlink, open_connection, px4_mode_name, result_name,
@@ -245,6 +248,13 @@ class Px4Link(Link):
         if self._landed_state not in (None, mavlink.MAV_LANDED_STATE_ON_GROUND):
             name = mavlink.enums["MAV_LANDED_STATE"][self._landed_state].name
             raise LinkError(f"PX4 is not on the ground (landed state {name}); not arming")
+        deadline = time.monotonic() + 0.5
+        while self._vbat is None and time.monotonic() < deadline:  # SYS_STATUS comes at 5 Hz
+            time.sleep(0.01)
+        try:
+            check_battery(self._vbat, self.vehicle)
+        except SafetyStop as e:
+            raise LinkError(f"PX4's battery voltage (SYS_STATUS): {e}; not arming") from None
 
     def _engage(self) -> None:
         o = self.options
@@ -490,7 +500,8 @@ class Px4Link(Link):
 
     def send(self, cmd: CTBR) -> None:
         self._check()
-        thrust = float(self.thrust.to_normalized(cmd.thrust[0].detach().cpu(), self._vbat))
+        vbat = check_battery(self._vbat, self.vehicle)  # SafetyStop: nothing is sent
+        thrust = float(self.thrust.to_normalized(cmd.thrust[0].detach().cpu(), vbat))
         frd = flu_to_frd(cmd.rates[0].detach().cpu().double())
         limit = torch.tensor(self.options.max_rates, dtype=torch.float64)
         clipped = torch.maximum(torch.minimum(frd, limit), -limit)

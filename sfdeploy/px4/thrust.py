@@ -8,11 +8,17 @@ linear in thrust: T = t * T_max, T_max the collective thrust at full output, and
 (MPC_THR_HOVER) is m g / T_max. If PX4 runs another THR_MDL_FAC, the mapping below follows the
 real motor curve through PX4's inverse curve exactly.
 
+When PX4's THR_MDL_FAC is the motors' curve factor, t is the relative thrust itself and is computed
+as that, T / T_max (the inverse curve and PX4's forward curve would cancel); otherwise the motor
+output c comes from the vehicle's thrust map and t = PX4's curve at c.
+
 Battery: T_max sags with the battery (the ``px4_curve`` law k V^e; for the Air 76.2 N at 15.2 V but
-66.3 N at 14.0 V) while PX4 passes t straight through unless MC_BAT_SCALE_EN is set. The mapping
-therefore takes the measured battery voltage when it is known (compensating in the adapter; leave
-MC_BAT_SCALE_EN off then) and the nominal voltage otherwise. On a real vehicle t = 0 is motor idle,
-not zero thrust.
+66.3 N at 14.0 V) while PX4 passes t straight through unless MC_BAT_SCALE_EN is set. The flight
+mapping therefore takes the measured battery voltage (compensating in the adapter; leave
+MC_BAT_SCALE_EN off then), checked by :func:`sfdeploy.vehicle.battery.check_battery` as the Crazyflie
+path does: a missing or implausible reading is refused, never replaced by the nominal voltage. The
+planning values (``max_thrust``, ``hover_thrust``, ``px4_params``) are at the nominal voltage unless
+one is given. On a real vehicle t = 0 is motor idle, not zero thrust.
 """
 
 from __future__ import annotations
@@ -38,27 +44,40 @@ class Px4Thrust:
     battery_nominal: float
     weight: float
 
-    def _vbat(self, vbat: float | None) -> float:
-        return self.battery_nominal if vbat is None or not vbat > 0.0 else float(vbat)
+    @property
+    def linear(self) -> bool:
+        """PX4's THR_MDL_FAC is the motors' own curve factor: t is linear in thrust, t = T / T_max."""
+        return self.motor_map.kind == "px4_curve" and self.motor_map.coeffs[2] == self.thr_mdl_fac
 
-    def to_normalized(self, thrust: torch.Tensor, vbat: float | None = None) -> torch.Tensor:
-        """Collective thrust (N) -> PX4 normalised thrust t in [0, 1] at battery ``vbat`` V (None: nominal)."""
-        v = self._vbat(vbat)
-        c = self.motor_map.command(torch.as_tensor(thrust, dtype=torch.float64) / self.n_motors, v)
+    def _motor_full_thrust(self, vbat: float) -> torch.Tensor:
+        """Thrust of one motor at full output (c = 1, where PX4's curve is 1 too), N."""
+        return self.motor_map.thrust(torch.tensor(1.0, dtype=torch.float64), vbat)
+
+    def to_normalized(self, thrust: torch.Tensor, vbat: float) -> torch.Tensor:
+        """Collective thrust (N) -> PX4 normalised thrust t in [0, 1] at battery ``vbat`` V."""
+        per_motor = torch.as_tensor(thrust, dtype=torch.float64) / self.n_motors
+        if self.linear:
+            return (per_motor / self._motor_full_thrust(vbat)).clamp(0.0, 1.0)
+        c = self.motor_map.command(per_motor, vbat)
         return px4_thrust_curve(c, self.thr_mdl_fac).clamp(0.0, 1.0)
 
-    def to_newtons(self, t: torch.Tensor, vbat: float | None = None) -> torch.Tensor:
-        """PX4 normalised thrust t -> collective thrust in N at battery ``vbat`` V (None: nominal)."""
-        c = px4_thrust_curve_inverse(torch.as_tensor(t, dtype=torch.float64), self.thr_mdl_fac)
-        return self.n_motors * self.motor_map.thrust(c, self._vbat(vbat))
+    def to_newtons(self, t: torch.Tensor, vbat: float) -> torch.Tensor:
+        """PX4 normalised thrust t -> collective thrust in N at battery ``vbat`` V."""
+        t = torch.as_tensor(t, dtype=torch.float64)
+        if self.linear:
+            return self.n_motors * t.clamp(0.0, 1.0) * self._motor_full_thrust(vbat)
+        return self.n_motors * self.motor_map.thrust(px4_thrust_curve_inverse(t, self.thr_mdl_fac), vbat)
 
     def max_thrust(self, vbat: float | None = None) -> float:
-        """Collective thrust at t = 1, N."""
-        return float(self.to_newtons(torch.tensor(1.0, dtype=torch.float64), vbat))
+        """Collective thrust at t = 1, N, at battery ``vbat`` V (None: the nominal voltage)."""
+        v = self.battery_nominal if vbat is None else vbat
+        return float(self.to_newtons(torch.tensor(1.0, dtype=torch.float64), v))
 
     def hover_thrust(self, vbat: float | None = None) -> float:
-        """Normalised thrust that carries the weight (PX4's MPC_THR_HOVER)."""
-        return float(self.to_normalized(torch.tensor(self.weight, dtype=torch.float64), vbat))
+        """Normalised thrust that carries the weight (PX4's MPC_THR_HOVER) at battery ``vbat`` V (None: the
+        nominal voltage)."""
+        v = self.battery_nominal if vbat is None else vbat
+        return float(self.to_normalized(torch.tensor(self.weight, dtype=torch.float64), v))
 
     def px4_params(self) -> dict[str, float]:
         """The PX4 parameters this mapping assumes (set them on the vehicle)."""
