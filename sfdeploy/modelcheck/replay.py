@@ -243,7 +243,7 @@ class Replay:
         self._rotor_cache: dict[float, torch.Tensor] = {}
         self.measured = np.concatenate((meas.force, meas.torque), axis=-1)  # (N, 6)
         self.block_len = max(1, int(round(block / meas.dt)))
-        base_thrust = self.rotor_speed().square().sum(-1).numpy() * vehicle.k_f
+        base_thrust = rotor_thrust(self.rotor_speed(), vehicle.k_f)[1].sum(-1).numpy()
         self.collective_thrust = base_thrust  # (N,) N, model without effects
         self.airborne = _airborne(meas, base_thrust, vehicle.weight)
         self.mask = meas.valid & self.airborne
