@@ -35,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(controller="baseline")
     p.add_argument("-o", "--out", required=True, help="the log CSV to write (a YAML sidecar goes beside it)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, option_flags={"rate_hz": "--rate"})
 
 
 def run(args: argparse.Namespace) -> int:

@@ -86,7 +86,7 @@ class SimCrazyflie(SimulatedPeer):
                  faults: FaultConfig | None = None, effects: dict | None = None, seed: int = 0,
                  start: tuple[float, float, float] = (0.0, 0.0, 0.0), dt: float = 0.002):
         if vehicle.platform != "crazyflie":
-            raise InputError(f"--vehicle {vehicle.name}: not a Crazyflie model (rate controller "
+            raise InputError(f"`vehicle` {vehicle.name}: not a Crazyflie model (rate controller "
                              f"{vehicle.rate_controller.kind}); sim-server simulates a Crazyflie")
         super().__init__()
         self.vehicle = vehicle

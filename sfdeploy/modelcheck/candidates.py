@@ -97,7 +97,7 @@ class Split:
     @staticmethod
     def of(replay: Replay, train_fraction: float) -> "Split":
         if not 0.2 <= train_fraction <= 0.9:
-            raise InputError(f"--train-fraction {train_fraction}: expected 0.2..0.9")
+            raise InputError(f"`train_fraction` {train_fraction}: expected 0.2..0.9")
         n = len(replay._block_index)
         k = int(round(n * train_fraction))
         return Split(np.arange(k), np.arange(k, n))

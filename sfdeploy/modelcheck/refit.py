@@ -87,7 +87,7 @@ def parse_effect_list(text: str) -> tuple[str, ...]:
     """``rotor_drag,induced_inflow`` -> the effect names, each one the model check can fit, none twice."""
     names = tuple(n.strip() for n in text.split(",") if n.strip())
     if not names:
-        raise InputError("model add: no effect named (give EFFECT[,EFFECT...] or --best)")
+        raise InputError("model add: no effect named (give EFFECT[,EFFECT...] or `best`)")
     for n in names:
         if n not in CANDIDATES:
             raise InputError(f"effect {n!r}: not one the model check can fit (known: {', '.join(CANDIDATES)})")
@@ -110,9 +110,9 @@ def add_effects(log, vehicle: VehicleModel, effects: tuple[str, ...] | list[str]
             raise InputError(f"effect {effect!r}: not one the model check can fit "
                              f"(known: {', '.join(CANDIDATES)})")
     if joint not in ("auto", "none", "all"):
-        raise InputError(f"--joint {joint!r}: expected auto, none or all")
+        raise InputError(f"`joint` {joint!r}: expected auto, none or all")
     if not effects and joint == "none":
-        raise InputError("model add: no effect to fit and --joint none (nothing to refit)")
+        raise InputError("model add: no effect to fit and `joint` none (nothing to refit)")
     base_effects = {k: v for k, v in vehicle.effects.items() if k not in effects}
     work = vehicle.with_changes(effects=base_effects)
     ctx = prepare(log, work, options)
@@ -121,7 +121,7 @@ def add_effects(log, vehicle: VehicleModel, effects: tuple[str, ...] | list[str]
         spec = fit_spec(effect, vehicle)
         if spec.needs_motors and ctx.replay.inputs != "motors":
             raise InputError(f"{effect}: the log's rotor speeds are measured, so a command delay does not change "
-                             "them; use --inputs motors to fit it from the motor commands")
+                             "them; use `inputs` motors to fit it from the motor commands")
         start = dict(vehicle.effects[effect]) if effect in vehicle.effects else start_values(spec, ctx.replay)
         new.append(Term(spec, start))
     refit_existing = [Term(fit_spec(n, vehicle), dict(p)) for n, p in base_effects.items()

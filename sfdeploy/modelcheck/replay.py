@@ -223,13 +223,13 @@ class Replay:
 
     def __init__(self, vehicle: VehicleModel, meas: Measured, inputs: str = "auto", block: float = 0.05):
         if inputs not in INPUT_KINDS:
-            raise InputError(f"--inputs {inputs!r}: expected one of {', '.join(INPUT_KINDS)}")
+            raise InputError(f"`inputs` {inputs!r}: expected one of {', '.join(INPUT_KINDS)}")
         if inputs == "auto":
             inputs = "rpm" if meas.rotor_speed is not None else "motors"
         if inputs == "rpm" and meas.rotor_speed is None:
-            raise InputError(f"{meas.name}: --inputs rpm, but the log has no rpm1..rpm4 columns")
+            raise InputError(f"{meas.name}: `inputs` rpm, but the log has no rpm1..rpm4 columns")
         if inputs == "motors" and meas.motors is None:
-            raise InputError(f"{meas.name}: --inputs motors, but the log has no m1..m4 columns")
+            raise InputError(f"{meas.name}: `inputs` motors, but the log has no m1..m4 columns")
         self.vehicle = vehicle
         self.meas = meas
         self.inputs = inputs

@@ -108,7 +108,7 @@ def make_synth_trajectory(name: str, duration: float, batch_size: int = 1, seed:
     if name in EXCITATION:
         return excitation_trajectory(name, duration, batch_size, seed)
     if name not in TRAJECTORIES:
-        raise InputError(f"--traj {name!r}: unknown (known: {', '.join(SYNTH_TRAJECTORIES)})")
+        raise InputError(f"trajectory {name!r}: unknown (known: {', '.join(SYNTH_TRAJECTORIES)})")
     traj = make_trajectory(name, laps=1.0, duration=duration, batch_size=batch_size, seed=seed)
     if traj.lap_time is not None:  # periodic: as many laps as fit
         traj = make_trajectory(name, laps=duration / traj.lap_time, duration=duration, batch_size=batch_size)
@@ -164,9 +164,9 @@ def simulate_logs(vehicle: VehicleModel, effects: dict, traj: Trajectory, second
     from ..control import GeometricController
 
     if not 50.0 <= rate_hz <= 2000.0:
-        raise InputError(f"--rate {rate_hz}: expected 50..2000 Hz")
+        raise InputError(f"`rate_hz` {rate_hz}: expected 50..2000 Hz")
     if seconds <= 0.5:
-        raise InputError(f"--seconds {seconds}: expected more than 0.5 s")
+        raise InputError(f"`seconds` {seconds}: expected more than 0.5 s")
     per_control = max(1, int(round(CONTROL_PERIOD * rate_hz)))
     dt = CONTROL_PERIOD / per_control
     B = traj.batch_size

@@ -41,11 +41,11 @@ class FaultConfig:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.loss < 1.0:
-            raise InputError(f"--loss {self.loss}: expected a probability in [0, 1)")
+            raise InputError(f"`loss` {self.loss}: expected a probability in [0, 1)")
         if self.outage_for < 0 or self.delay_ms < 0:
-            raise InputError("--outage-for and --delay-ms must not be negative")
+            raise InputError("`outage_for` and `delay_ms` must not be negative")
         if (self.outage_at is None) != (self.outage_for == 0.0):
-            raise InputError("--outage-at and --outage-for go together")
+            raise InputError("`outage_at` and `outage_for` go together")
 
     def describe(self) -> str:
         parts = []

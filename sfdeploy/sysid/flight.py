@@ -154,7 +154,7 @@ def fit_flight(log: FlightLog, mass: float, vehicle: VehicleModel, inertia: str 
     """All flight fits (see the module docstring). ``vehicle`` gives the geometry (and k_m/k_f);
     ``k_f`` (N/(rad/s)^2) fixes the thrust coefficient used for torques, else this log's value."""
     if inertia not in ("diagonal", "full"):
-        raise InputError(f"--inertia {inertia!r}: expected diagonal or full")
+        raise InputError(f"`inertia` {inertia!r}: expected diagonal or full")
     where = f"flight log {source}"
     s = _uniform(log, where)
     geo = geometry_for(log, vehicle, where)

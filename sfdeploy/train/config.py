@@ -232,9 +232,9 @@ def _apply(obj: object, data: dict, prefix: str = "") -> None:
 def set_value(cfg: TrainConfig, assignment: str) -> None:
     """Apply one ``key=value`` override (value parsed as YAML; dotted keys reach into sections)."""
     if "=" not in assignment:
-        raise InputError(f"--set {assignment!r}: expected key=value")
+        raise InputError(f"`set` {assignment!r}: expected key=value")
     key, text = assignment.split("=", 1)
-    value = parse_yaml(text, f"--set {key}")
+    value = parse_yaml(text, f"`set` {key}")
     parts = key.strip().split(".")
     if parts[0] in ("dr", "effects", "trajectories") and len(parts) == 2:
         nested: dict = {parts[0]: {**getattr(cfg, parts[0]), parts[1]: value}}

@@ -197,7 +197,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, device: str = "cpu", use_ray:
                 on_result(results[-1])
         return results
     if not ray_available():
-        raise InputError("sweep: Ray is not installed (pip install 'sfdeploy[cluster]'), or run without --address")
+        raise InputError("sweep: Ray is not installed (pip install 'sfdeploy[cluster]'), or run without `address`")
     import ray
 
     started = not ray.is_initialized()
