@@ -13,6 +13,7 @@ from sfdeploy.effects import EFFECTS, parse_effects_spec
 from sfdeploy.errors import InputError
 from sfdeploy.modelcheck import CANDIDATES
 from sfdeploy.modelcheck.synth import HIDDEN_EFFECT_EXAMPLES
+from sfdeploy.paths import DEFAULT_VEHICLE
 from sfdeploy.sim import Simulator
 from sfdeploy.train.config import load_config
 from sfdeploy.train.env import TrainEnv
@@ -81,3 +82,13 @@ def test_simulate_log_hides_it_and_model_check_finds_it(tmp_path, capsys):
     assert fitted["k_d"]["value"] == pytest.approx(2e-6, rel=0.1)
     assert fitted["wind[0]"]["value"] == pytest.approx(1.5, abs=0.2)
     assert fitted["wind[1]"]["value"] == pytest.approx(-1.0, abs=0.2)
+    # it includes rotor_drag: with that in the vehicle file the check does not try it, and model add refuses
+    with_drag = tmp_path / "with_drag.yaml"
+    save_vehicle(load_vehicle(DEFAULT_VEHICLE).with_changes(effects={"rotor_drag": {"k_d": K_D}}), with_drag)
+    assert main(["model", "check", str(log), "--vehicle", str(with_drag), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert "rotor_drag is in the model" in rep["skipped"]["steady_wind"]
+    assert all("steady_wind" not in s["effects"] or "rotor_drag" not in s["effects"] for s in rep["best_set"]["tried"])
+    assert main(["model", "add", "steady_wind", "--log", str(log), "--vehicle", str(with_drag),
+                 "-o", str(tmp_path / "x.yaml")]) == 2
+    assert "take rotor_drag out of the vehicle file first" in capsys.readouterr().err

@@ -13,8 +13,8 @@ import math
 import pytest
 import torch
 
-from sfdeploy.effects import EFFECTS, Effect, EffectInputs, command_delay, force_effects, parse_effects_spec, \
-    validate_effects
+from sfdeploy.effects import EFFECTS, Effect, EffectInputs, command_delay, force_effects, overlapping, \
+    parse_effects_spec, validate_effects
 from sfdeploy.errors import InputError
 from sfdeploy.modelcheck import CANDIDATES
 from sfdeploy.paths import CALIBRATION_DIR
@@ -162,6 +162,9 @@ def test_capabilities_take_the_place_of_type_checks(vehicle):
     assert [e.name for e in force_effects(effects)] == ["battery_sag", "rotor_drag"]
     assert command_delay(effects) == pytest.approx(0.03)
     assert [n for n, c in EFFECTS.items() if c.candidate] == list(CANDIDATES)
+    # an effect that includes another is never fitted with it (either way round)
+    assert overlapping("steady_wind", ["linear_drag", "rotor_drag"]) == "rotor_drag"
+    assert overlapping("rotor_drag", ["steady_wind"]) == "steady_wind" and overlapping("rotor_drag", ["wind"]) is None
     # battery_sag scales thrust unless the vehicle's thrust map already takes the battery voltage
     aware = load_vehicle(CALIBRATION_DIR / "cf21_imrclab.yaml")
     assert aware.thrust_map.depends_on_voltage and not vehicle.thrust_map.depends_on_voltage

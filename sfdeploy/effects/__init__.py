@@ -32,7 +32,7 @@ import pkgutil
 from ..errors import InputError
 from ..validation import short
 from .base import (EFFECTS, Effect, EffectInputs, HiddenExample, Param, Plausible, VehicleScale, apply_effects,
-                   command_delay, force_effects, modelled_voltage)
+                   command_delay, force_effects, modelled_voltage, overlapping)
 from .fit import FitSpec, FitVehicle
 
 for _module in pkgutil.iter_modules(__path__):
@@ -42,7 +42,7 @@ for _name in sorted(EFFECTS):  # one order whatever the modules import from each
 
 __all__ = ["EFFECTS", "Effect", "EffectInputs", "FitSpec", "FitVehicle", "HiddenExample", "Param", "Plausible",
            "VehicleScale", "apply_effects", "command_delay", "force_effects", "make_effect", "modelled_voltage",
-           "parse_effects_spec", "validate_effects"]
+           "overlapping", "parse_effects_spec", "validate_effects"]
 
 
 def make_effect(name: str, params: dict | None = None) -> Effect:

@@ -133,7 +133,8 @@ class Effect:
     A subclass sets ``name`` (the vehicle-file / ``--effects`` key), ``summary``, ``regime`` (where it
     shows), ``params`` and overrides the hooks it needs; for the model check also :meth:`fit_spec` and
     ``example`` (a :class:`HiddenExample`). ``lumped``: a catch-all overlapping physical effects (the model
-    check prefers those). Derived on definition: ``acts_on_forces`` (it overrides one of :data:`FORCE_HOOKS`)
+    check prefers those). ``contains``: the effects this one includes as a special case (the model check never
+    fits the two together: their parameters would trade against each other). Derived on definition: ``acts_on_forces`` (it overrides one of :data:`FORCE_HOOKS`)
     and ``candidate`` (it has a fit spec: the model check tries it).
     """
 
@@ -143,6 +144,7 @@ class Effect:
     params: ClassVar[dict[str, Param]] = {}
     lumped: ClassVar[bool] = False
     example: ClassVar[HiddenExample | None] = None
+    contains: ClassVar[tuple[type["Effect"], ...]] = ()
     acts_on_forces: ClassVar[bool] = False
     candidate: ClassVar[bool] = False
 
@@ -266,6 +268,17 @@ def _check_param(effect: str, key: str, spec: Param, value) -> float | tuple[flo
         raise InputError(f"{name}: expected {spec.size} numbers in {spec.unit}, got {short(value)}")
     return tuple(_check_param(effect, f"{key}[{i}]", Param(0.0, spec.lo, spec.hi, spec.unit), v)
                  for i, v in enumerate(value))
+
+
+def overlapping(name: str, others) -> str | None:
+    """The first of the effect names ``others`` that effect ``name`` includes or that includes it
+    (:attr:`Effect.contains`), or None: fitted together, their parameters trade against each other."""
+    cls = EFFECTS[name]
+    for other in others:
+        o = EFFECTS.get(other)
+        if o is not None and (o in cls.contains or cls in o.contains):
+            return other
+    return None
 
 
 def force_effects(effects: list[Effect]) -> list[Effect]:

@@ -7,6 +7,7 @@ import torch
 from ..frames import quat_rotate_inverse
 from .base import Effect, EffectInputs, HiddenExample, Param, Plausible
 from .fit import FitSpec, FitVehicle, keyed
+from .rotor_drag import RotorDrag
 
 
 class SteadyWind(Effect):
@@ -21,6 +22,7 @@ class SteadyWind(Effect):
                       plausible=Plausible(-15.0, 15.0)),
     }
     example = HiddenExample({"k_d": 2.0e-6, "wind": [1.5, -1.0, 0.0]}, "agile3d")  # a light breeze outdoors
+    contains = (RotorDrag,)  # in still air it is rotor_drag
 
     def force_body(self, x: EffectInputs) -> torch.Tensor:
         air = x.v - self.tensor("wind", x.v)

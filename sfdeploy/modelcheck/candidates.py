@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize, special
 
-from ..effects import EFFECTS, FitSpec, FitVehicle, VehicleScale, validate_effects
+from ..effects import EFFECTS, FitSpec, FitVehicle, VehicleScale, overlapping, validate_effects
 from ..errors import InputError
 from ..vehicle import VehicleModel
 from . import CANDIDATES
@@ -486,6 +486,9 @@ def eligible(problem: Problem, candidates: tuple[str, ...] = CANDIDATES) -> tupl
     for name in candidates:
         if name in problem.base_effects:
             skipped[name] = "already in the model"
+            continue
+        if (other := overlapping(name, problem.base_effects)) is not None:
+            skipped[name] = f"{other} is in the model, and one of the two includes the other"
             continue
         spec = fit_spec(name, replay.vehicle)
         if spec.needs_motors and replay.inputs != "motors":

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..effects import EFFECTS, validate_effects
+from ..effects import EFFECTS, overlapping, validate_effects
 from ..errors import InputError
 from ..vehicle import VehicleModel
 from .candidates import CANDIDATES, K_F, FitResult, Term, fit_spec, fit_terms, group_rms, k_f_term, start_values
@@ -114,6 +114,10 @@ def add_effects(log, vehicle: VehicleModel, effects: tuple[str, ...] | list[str]
     if not effects and joint == "none":
         raise InputError("model add: no effect to fit and `joint` none (nothing to refit)")
     base_effects = {k: v for k, v in vehicle.effects.items() if k not in effects}
+    for i, effect in enumerate(effects):
+        if (other := overlapping(effect, (*effects[:i], *base_effects))) is not None:
+            raise InputError(f"model add: {effect} and {other} (one includes the other) cannot be fitted together"
+                             + (f"; take {other} out of the vehicle file first" if other in base_effects else ""))
     work = vehicle.with_changes(effects=base_effects)
     ctx = prepare(log, work, options)
     new = []

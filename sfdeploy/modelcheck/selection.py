@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..effects import EFFECTS
+from ..effects import EFFECTS, overlapping
 from .candidates import ALPHA, K_F, FitResult, FitSpec, Problem, Term, fit_terms, group_gain, group_rms, k_f_term, \
     price, start_values
 from .replay import GROUPS
@@ -184,7 +184,7 @@ def best_set(problem: Problem, reference: FitResult, singles: list[FitResult], s
     def forward(current: SetFit, allowed: set[str]) -> SetFit | None:
         best = None
         for name in specs:
-            if name in current.members or name not in allowed:
+            if name in current.members or name not in allowed or overlapping(name, current.members):
                 continue
             s = evaluate(current.members + (name,), current)
             if s.admissible and s.score > current.score and (best is None or s.score > best.score):
@@ -206,6 +206,8 @@ def best_set(problem: Problem, reference: FitResult, singles: list[FitResult], s
         for out in current.members:
             for name in useful:
                 members = tuple(m for m in current.members if m != out) + (name,)
+                if overlapping(name, members[:-1]):
+                    continue
                 s = evaluate(members, current)
                 if s.admissible and s.score > current.score and (best is None or s.score > best.score):
                     best = s
