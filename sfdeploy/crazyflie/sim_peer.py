@@ -46,6 +46,7 @@ from ..sim import Simulator
 from ..sim.peer import FaultConfig, LinkFaults, SimulatedPeer
 from ..sim.rate_control import make_rate_controller
 from ..sim.realtime import RealtimeVehicle, Snapshot
+from ..units import seconds_to_milliseconds
 from ..vehicle import VehicleModel
 from . import crtp, supervisor
 from .commander_packets import Unsupported, decode_generic, handle_high_level
@@ -624,7 +625,7 @@ class SimCrazyflie(SimulatedPeer):
             due = [(i, b) for i, b in self._blocks.items() if b.started and now >= b.next_due - 1e-4]
             for block_id, block in due:
                 # stamped with the slot it was due in, as the firmware's log timer would
-                stamp = struct.pack("<I", int(round(block.next_due * 1000)) & 0xFFFFFF)[:3]
+                stamp = struct.pack("<I", int(round(seconds_to_milliseconds(block.next_due))) & 0xFFFFFF)[:3]
                 block.next_due += block.period
                 if block.next_due < now:  # fell behind by more than a period: skip the missed slots
                     block.next_due = now + block.period

@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from ..errors import InputError
+from ..units import kilograms_to_grams
 from ..vehicle import VehicleModel
 from .metadata import PolicyMetadata
 
@@ -46,8 +47,9 @@ class Retarget:
     def line(self) -> str:
         """The one line ``fly`` and ``export`` print."""
         clip = "clipped to the vehicle's " if self.clipped else "max "
+        grams = kilograms_to_grams(self.from_mass), kilograms_to_grams(self.to_mass)
         return (f"retargeted {self.policy}: thrust x {self.thrust_scale:.4f} ({self.from_vehicle} "
-                f"{self.from_mass * 1000:.1f} g -> {self.to_vehicle} {self.to_mass * 1000:.1f} g), {clip}"
+                f"{grams[0]:.1f} g -> {self.to_vehicle} {grams[1]:.1f} g), {clip}"
                 f"{self.thrust_max:.3f} N, thrust-to-weight {self.thrust_to_weight:.2f}; --no-retarget: raw Newtons")
 
 

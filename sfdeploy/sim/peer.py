@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..errors import InputError
+from ..units import milliseconds_to_seconds
 
 
 @dataclass
@@ -119,7 +120,7 @@ class LinkFaults:
 
     def start(self) -> None:
         if self.config.delay_ms > 0:
-            self._delay = DelayLine(self.config.delay_ms / 1000.0)
+            self._delay = DelayLine(milliseconds_to_seconds(self.config.delay_ms))
 
     def stop(self) -> None:
         if self._die_timer is not None:
