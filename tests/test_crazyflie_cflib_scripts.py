@@ -98,7 +98,9 @@ def test_motion_commander_square_ends_at_the_commanded_points(peer, tmp_path):
             offsets.append(_near(track, point, 0.05, peer))
         mc.land(velocity=0.5)
         time.sleep(0.3)
-        offsets.append(_near(track, (0.0, 0.0, 0.0), 0.05, peer))
+        # MotionCommander lands with hover setpoints, velocity-controlled in x-y (no position hold): the touchdown
+        # is the last point (within 5 cm) plus the drift of the descent; 5.1 cm seen once at load 4.5
+        offsets.append(_near(track, (0.0, 0.0, 0.0), 0.08, peer))
     report = peer.stop()
     print("offsets from the commanded points (m):", " ".join(f"{o:.3f}" for o in offsets),
           f"real time x{report.realtime_factor:.2f}")
