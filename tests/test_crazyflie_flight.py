@@ -168,14 +168,20 @@ def test_killed_peer_ends_in_a_safe_stop_without_hanging(vehicle, policy, tmp_pa
     assert link.closed_cleanly and leftover_threads() == []
 
 
+# The stop each fault test is about must come first: a stale state (default 3 periods) that a loaded host can
+# produce by itself (3.1 periods once before a 0 V battery reading) is the outage test's subject, not theirs.
+NOT_STALE = 10
+
+
 def _fly_with_fault(vehicle, policy, tmp_path, make_peer, fault=None, at=150, safety=None, **peer_faults):
     peer = make_peer(rate_hz=100.0, **peer_faults)
+    safety = safety or SafetyConfig(battery_range=vehicle.battery_range, stale_periods=NOT_STALE)
     controller = policy if fault is None else Inject(policy, at, fault)
     return (*fly_over_peer(peer, vehicle, controller, tmp_path, tmp_path / "cache", safety=safety), peer)
 
 
 def test_geofence_breach_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
-    safety = SafetyConfig(geofence_max=(3.0, 3.0, 0.5), battery_range=vehicle.battery_range)
+    safety = SafetyConfig(geofence_max=(3.0, 3.0, 0.5), battery_range=vehicle.battery_range, stale_periods=NOT_STALE)
     summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, safety=safety)
     _assert_safe_stop(summary, link, peer, ticks, "geofence breach")
 
@@ -184,7 +190,7 @@ def test_attitude_limit_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
     def roll_hard(cmd, k):
         return CTBR(cmd.thrust, torch.tensor([[6.0, 0.0, 0.0]]))
 
-    safety = SafetyConfig(max_tilt_deg=30.0, battery_range=vehicle.battery_range)
+    safety = SafetyConfig(max_tilt_deg=30.0, battery_range=vehicle.battery_range, stale_periods=NOT_STALE)
     summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, roll_hard, safety=safety)
     _assert_safe_stop(summary, link, peer, ticks, "attitude limit")
 
@@ -216,7 +222,7 @@ def test_exception_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
 @pytest.mark.parametrize("monitor", [True, False])
 def test_zero_volt_battery_never_becomes_thrust(vehicle, policy, tmp_path, make_peer, monitor):
     """The battery sensor reads 0 V in flight: the monitor stops; without the monitor the thrust mapping refuses."""
-    safety = SafetyConfig(battery_range=vehicle.battery_range if monitor else None)
+    safety = SafetyConfig(battery_range=vehicle.battery_range if monitor else None, stale_periods=NOT_STALE)
     summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, safety=safety, vbat=0.0,
                                                  vbat_at=1.0)
     seen = _assert_safe_stop(summary, link, peer, ticks, "implausible battery reading")

@@ -168,31 +168,51 @@ def test_ctbr_rate_round_trip_through_cflib_and_the_peer(peer, vehicle, tmp_path
         link.close()
 
 
+def _handled(peer, setpoints: int = 0, stops: int = 0, periods: int = 5, timeout: float = 5.0) -> float:
+    """The peer's largest motor command once it has handled ``setpoints`` setpoints and ``stops`` stop packets in
+    all and then simulated ``periods`` more rate-loop periods: what the test sent has been flown, however late the
+    host ran the peer (the sends are paced by wall-clock sleeps, the peer by its own thread)."""
+    end = time.monotonic() + timeout
+    while peer.stats["setpoints"] < setpoints or peer.stats["stops"] < stops:
+        assert time.monotonic() < end, f"the peer handled {dict(peer.stats)} of {setpoints} setpoints, {stops} stops"
+        time.sleep(0.002)
+    t = peer.rt.snapshot().t
+    while peer.rt.snapshot().t < t + periods * peer.rt.sim.dt:
+        assert time.monotonic() < end, "the peer's simulator does not advance"
+        time.sleep(0.002)
+    return float(peer.rt.snapshot().motor_command.max())
+
+
 def test_thrust_lock_holds_until_zero_thrust(peer, vehicle, tmp_path):
     conn = CflibConnection(peer.uri, tmp_path, timeout=5.0)
     cf = conn.open()
     try:
         peer.reset_vehicle((0.0, 0.0, 0.0), hover=False)
-        cf.commander.send_stop_setpoint()  # closes the lock as after any flight
-        time.sleep(0.05)
-        for _ in range(20):
-            cf.commander.send_setpoint(0.0, 0.0, 0.0, 45000)
-            time.sleep(0.01)
-        assert float(peer.rt.snapshot().motor_command.max()) == 0.0  # locked: no thrust yet
-        for thrust in [0] + [45000] * 20:
-            cf.commander.send_setpoint(0.0, 0.0, 0.0, thrust)
-            time.sleep(0.01)
-        assert float(peer.rt.snapshot().motor_command.max()) > 0.5
-        cf.commander.send_stop_setpoint()
-        time.sleep(0.05)
-        assert float(peer.rt.snapshot().motor_command.max()) == 0.0
-        for _ in range(10):  # the generic type-11 manual setpoint has no thrust lock
-            cf.commander.send_setpoint_manual(0.0, 0.0, 0.0, 60.0, True)
-            time.sleep(0.01)
-        assert float(peer.rt.snapshot().motor_command.max()) > 0.5
-        cf.commander.send_stop_setpoint()
-        time.sleep(0.05)
-        assert float(peer.rt.snapshot().motor_command.max()) == 0.0
+        sp, stops = peer.stats["setpoints"], peer.stats["stops"]
+
+        def send(*setpoints, manual: bool = False) -> float:
+            nonlocal sp
+            for thrust in setpoints:
+                if manual:  # the generic type-11 manual setpoint (thrust in %)
+                    cf.commander.send_setpoint_manual(0.0, 0.0, 0.0, thrust, True)
+                else:
+                    cf.commander.send_setpoint(0.0, 0.0, 0.0, thrust)
+                time.sleep(0.01)
+            sp += len(setpoints)
+            return _handled(peer, sp, stops)
+
+        def stop() -> float:
+            nonlocal stops
+            cf.commander.send_stop_setpoint()
+            stops += 1
+            return _handled(peer, sp, stops)
+
+        stop()  # closes the lock as after any flight
+        assert send(*[45000] * 20) == 0.0  # locked: no thrust yet
+        assert send(0, *[45000] * 20) > 0.5  # a zero thrust opens it
+        assert stop() == 0.0
+        assert send(*[60.0] * 10, manual=True) > 0.5  # the manual setpoint has no thrust lock
+        assert stop() == 0.0
     finally:
         conn.close()
 

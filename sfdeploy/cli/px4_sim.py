@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
                       seed=args.seed, rate_hz=args.rate_hz, compile=args.compile,
                       key=None if args.mavlink_key is None else signing_key(args.mavlink_key), faults=faults)
     try:  # SIGTERM and SIGHUP stop it as Ctrl-C does, also when started in the background (SIGINT ignored)
-        with StopSignals():
+        with StopSignals(), peer:  # started before the banner, stopped however the block ends
             if not args.json:
                 console.print(f"px4-sim: {vehicle.name} sending to udp {args.host}:{args.port}; COM_OF_LOSS_T "
                               f"{config.offboard_loss_timeout:g} s -> {config.offboard_loss_action}; "

@@ -71,8 +71,7 @@ def run(args: argparse.Namespace) -> int:
                           f"{pr.last_malformed}", soft_wrap=True, markup=False, style="yellow")
 
     try:  # SIGTERM and SIGHUP stop it as Ctrl-C does, also when started in the background (SIGINT ignored)
-        with StopSignals():
-            peer.start()  # the banner says it is ready
+        with StopSignals(), peer:  # started before the banner, stopped however the block ends
             console.print(f"sim-server: simulated Crazyflie ({vehicle.name}) on {peer.uri}, rate loop "
                           f"{args.rate_hz:g} Hz, faults: {faults.describe()}", soft_wrap=True)
             peer.serve(args.duration, on_status=None if args.quiet else status)
