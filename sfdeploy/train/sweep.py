@@ -28,6 +28,8 @@ import itertools
 import json
 import math
 import re
+import signal
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -201,6 +203,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, device: str = "cpu", use_ray:
     import ray
 
     started = not ray.is_initialized()
+    handlers = _signal_handlers()  # ray.init installs its own SIGTERM handler in the driver and leaves it
     if started:
         ray.init(address=address, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
     try:
@@ -217,3 +220,17 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, device: str = "cpu", use_ray:
     finally:
         if started:
             ray.shutdown()
+            _restore(handlers)
+
+
+def _signal_handlers() -> dict:
+    """The process's SIGINT and SIGTERM handlers (empty off the main thread, where they cannot be set)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore(handlers: dict) -> None:
+    for s, handler in handlers.items():
+        if handler is not None:
+            signal.signal(s, handler)
