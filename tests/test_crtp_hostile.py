@@ -23,6 +23,7 @@ from sfdeploy.control import PolicyController
 from sfdeploy.crazyflie import crtp
 from sfdeploy.crazyflie.sim_peer import CLIENT_TIMEOUT, MAX_DATAGRAM, SimCrazyflie
 from sfdeploy.crazyflie.tables import firmware_params
+from sfdeploy.flight.safety import SafetyConfig
 
 pytestmark = pytest.mark.realtime  # wall-clock real time (pyproject's markers)
 
@@ -190,8 +191,12 @@ def test_fuzzed_peer_still_flies_a_lap_and_a_second_sender_cannot_steal_it(vehic
         time.sleep(CLIENT_TIMEOUT + 0.1)  # the fuzzer (the first client) is released
         spoofer = _Spoofer(peer)
         try:
+            # a 10-period stale-state limit: this flight is about the fuzzed peer and the one-client rule (a
+            # loaded host once held a state 4.5 periods here); the stale-state stop is the outage test's
             summary, link, ticks = fly_over_peer(peer, vehicle, PolicyController(released_policy), tmp_path,
-                                                 tmp_path / "cache", speed="fast", laps=1, plan=SHORT_PLAN)
+                                                 tmp_path / "cache", speed="fast", laps=1, plan=SHORT_PLAN,
+                                                 safety=SafetyConfig(battery_range=vehicle.battery_range,
+                                                                     stale_periods=10))
             time.sleep(CLIENT_TIMEOUT + 0.2)
         finally:
             spoofer.stop()
