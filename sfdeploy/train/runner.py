@@ -59,7 +59,12 @@ class Trainer:
     """PPO on :class:`TrainEnv` for one vehicle; writes a policy bundle into ``out_dir``.
 
     ``ranks``: this process's place in a data-parallel run (:mod:`.distributed`); it simulates
-    ``cfg.num_envs / ranks.world_size`` environments seeded :func:`~.distributed.rank_seed`."""
+    ``cfg.num_envs / ranks.world_size`` environments seeded :func:`~.distributed.rank_seed`.
+
+    A training run owns its process: making a Trainer sets torch's intra-op threads (``cfg.threads``),
+    deterministic algorithms (``cfg.deterministic``) and the global seed for the process, since every later
+    rollout and update (and a resumed run's reproducibility) depends on them; only the denormal flushing is
+    scoped, to :meth:`train`. Code that shares the process with a Trainer sets its own threads afterwards."""
 
     def __init__(self, vehicle: VehicleModel, cfg: TrainConfig, out_dir: str | Path, *, device: str = "cpu",
                  name: str | None = None, command: str = "", compile_sim: bool = False, ranks: Ranks = Ranks()):
