@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..plots import _pyplot
-from ..units import rad_s_to_rpm
+from ..units import newtons_to_millinewtons, rad_s_to_rpm
 from .report import FitReport
 from .thrust import N_MOTORS, per_motor_thrust
 
@@ -36,24 +36,24 @@ def plot_thrust_stand(rep: FitReport, out: Path) -> Path:
     ax = axes[0]
     if d.get("rotor_speed") is not None:
         w2 = (d["rotor_speed"] ** 2).sum(axis=1) * N_MOTORS / d["rotor_speed"].shape[1]
-        ax.plot(w2, d["thrust"] * 1000, "o", ms=3, label="measured")
+        ax.plot(w2, newtons_to_millinewtons(d["thrust"]), "o", ms=3, label="measured")
         x = np.linspace(0, w2.max(), 50)
-        ax.plot(x, d["k_f"] * x * 1000, "k-", lw=1, label=f"k_f = {d['k_f']:.4g}")
+        ax.plot(x, newtons_to_millinewtons(d["k_f"] * x), "k-", lw=1, label=f"k_f = {d['k_f']:.4g}")
         ax.set_xlabel("sum omega_i^2 [(rad/s)^2]")
         ax.legend()
     ax.set_ylabel("total thrust [mN]")
     ax.grid(alpha=0.3)
     ax = axes[1]
-    ax.plot(d["command"], d["thrust"] * 1000, "o", ms=3, color="0.5", label="measured")
+    ax.plot(d["command"], newtons_to_millinewtons(d["thrust"]), "o", ms=3, color="0.5", label="measured")
     if len(d["rejected_command"]):
-        ax.plot(d["rejected_command"], d["rejected_thrust"] * 1000, "x", ms=4, color="C3", label="rejected")
+        ax.plot(d["rejected_command"], newtons_to_millinewtons(d["rejected_thrust"]), "x", ms=4, color="C3", label="rejected")
     c = np.linspace(d["command"].min(), d["command"].max(), 100)
     volts = np.percentile(d["vbat"], [5, 50, 95]) if d["vbat"] is not None else [4.0]
     for k, (kind, tm) in enumerate(d["thrust_maps"].items()):
         mark = " (selected)" if kind == d["chosen_map"] else ""
         for j, v in enumerate(volts if tm.depends_on_voltage else volts[1:2]):
             at = f" at {v:.2f} V" if tm.depends_on_voltage else ""
-            ax.plot(c, N_MOTORS * per_motor_thrust(tm, c, v) * 1000, f"C{k + 1}", ls=("--", "-", ":")[j % 3]
+            ax.plot(c, newtons_to_millinewtons(N_MOTORS * per_motor_thrust(tm, c, v)), f"C{k + 1}", ls=("--", "-", ":")[j % 3]
                     if tm.depends_on_voltage else "-", lw=1.2, label=kind + mark + at)
     ax.set_xlabel("command c = pwm / 65536")
     ax.set_ylabel("total thrust [mN]")
@@ -93,8 +93,8 @@ def plot_flight(rep: FitReport, out: Path) -> Path:
     axes[0].legend(loc="upper right")
     for a, axis in enumerate("xyz"):
         ax = axes[a + 1]
-        ax.plot(d["tau_t"], d["tau_measured"][:, a] * 1000, "C0-", lw=0.8, label="torque from rotor speeds")
-        ax.plot(d["tau_t"], d["tau_model"][:, a] * 1000, "k-", lw=0.8, label="J w_dot + w x Jw (both high-passed)")
+        ax.plot(d["tau_t"], newtons_to_millinewtons(d["tau_measured"][:, a]), "C0-", lw=0.8, label="torque from rotor speeds")
+        ax.plot(d["tau_t"], newtons_to_millinewtons(d["tau_model"][:, a]), "k-", lw=0.8, label="J w_dot + w x Jw (both high-passed)")
         ax.set_ylabel(f"tau_{axis} [mN m]")
         ax.grid(alpha=0.3)
     axes[1].legend(loc="upper right")
