@@ -103,6 +103,8 @@ def test_a_px4_that_is_not_on_the_ground_is_refused(px4_peer):
     p, port, air = px4_peer
     p.sim.reset(p=torch.tensor([[0.0, 0.0, 50.0]]))  # disarmed and 50 m up: falling for 3 s
     p.start()
+    status = p.status()  # before its first step: what it reports is the state it was reset to
+    assert not status["landed"] and status["position"][2] == pytest.approx(50.0, abs=0.05)
     link = Px4Link(f"udpin:127.0.0.1:{port}", air, Px4LinkOptions(offboard_stream_time=0.3))
     with pytest.raises(LinkError, match=r"PX4 is not on the ground \(landed state MAV_LANDED_STATE_IN_AIR\); "
                                         r"not arming"):

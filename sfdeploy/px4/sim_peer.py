@@ -175,8 +175,10 @@ class Px4SimPeer(SimulatedPeer):
         faults = "" if self.faults.describe() == "none" else f"; faults: {self.faults.describe()}"
         self._event(f"px4-sim up: {self.vehicle.name}, sending to {self.uri}{faults}")
         self._faults.start()
-        self.worker.start()
         self.realtime.start()
+        with self._lock:  # the land detector sees the state it starts from before any EXTENDED_SYS_STATE goes out
+            self._commander(time.monotonic(), self.realtime.snapshot())
+        self.worker.start()
 
     def _stop_threads(self) -> None:
         self._faults.stop()

@@ -72,6 +72,9 @@ class RealtimeVehicle:
             return self._snapshot
 
     def start(self) -> None:
+        """Step in real time from the simulator's current state (a reset before this is what the peers report)."""
+        with self._lock:
+            self._snapshot = self._take()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="sfdeploy-sim", daemon=True)
         self._thread.start()
