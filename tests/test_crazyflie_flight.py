@@ -75,7 +75,7 @@ def _assert_safe_stop(summary, link, peer, ticks, reason: str, stop_reaches_peer
     if stop_reaches_peer:
         assert seen.event_time("stop") - ticks.times[-1] < 2 * PERIOD + 0.005
         assert seen.event_time("notify_stop") is not None
-    assert seen.motors_max < 1e-3  # motors off (what is left is the rate PID's D term on a falling vehicle)
+    assert seen.motors_max == 0.0  # motors off: the firmware zeroes the controls at zero thrust
     assert link.closed_cleanly and leftover_threads() == []
     return seen
 

@@ -42,6 +42,17 @@ def test_body_rate_setpoint_is_tracked_in_flu(vehicle):
     assert (w - torch.diag(w.diagonal())).abs().max() < 0.05
 
 
+def test_zero_thrust_switches_the_crazyflie_motors_off(vehicle):
+    """The firmware zeroes roll, pitch and yaw when thrust is 0: a spinning, stopped vehicle gets no motor command,
+    while the same spin with a little thrust is corrected by the rate PID."""
+    sim = Simulator(vehicle, 2)
+    sim.reset(p=torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]), w=torch.tensor([[3.0, -2.0, 1.0]] * 2))
+    sim.step(torch.tensor([0.0, 0.05]), torch.zeros(2, 3))
+    assert sim.motor_command[0].abs().max().item() == 0.0
+    assert sim.motor_command[1].max().item() - sim.motor_command[1].min().item() > 0.01
+    assert sim.controller_state[0][0].abs().max().item() == 0.0  # the integral is reset too
+
+
 def test_batch_of_one_matches_batch_of_many(vehicle):
     g = torch.Generator().manual_seed(3)
     cmds = [(0.6 + 0.1 * torch.rand(4, generator=g), torch.randn(4, 3, generator=g)) for _ in range(50)]

@@ -102,7 +102,7 @@ def test_crazyflie_signal_mid_flight_stops_and_completes_the_log(case, peer, tmp
     assert seen.event_time("takeoff") is not None  # it was flying
     stop_at = seen.event_time("stop")  # the stop setpoint reached the simulated Crazyflie...
     assert stop_at is not None and 0.0 < stop_at - sent_at < 0.2, seen.events
-    assert seen.event_time("notify_stop") is not None and seen.motors_max < 1e-3  # ...and its motors are off
+    assert seen.event_time("notify_stop") is not None and seen.motors_max == 0.0  # ...and its motors are off
 
 
 # -- PX4: MAVLink against `sfdeploy px4-sim` ---------------------------------------------------------------

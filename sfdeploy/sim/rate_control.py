@@ -74,12 +74,16 @@ class CrazyflieRatePID:
 
     def __call__(self, state: tuple[torch.Tensor, torch.Tensor], thrust_cmd: torch.Tensor, rate_sp: torch.Tensor,
                  rate: torch.Tensor, dt: float) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        """thrust_cmd (B,) command fraction; rate_sp, rate (B, 3) rad/s -> (motor commands (B, 4) in [0, 1], state)."""
+        """thrust_cmd (B,) command fraction; rate_sp, rate (B, 3) rad/s -> (motor commands (B, 4) in [0, 1], state).
+
+        Where thrust_cmd is 0 (or below) the firmware's controller zeroes roll, pitch and yaw and resets its
+        integral (controller_pid.c), so the motors are off: a stopped vehicle falls without a rate-PID kick."""
         integral, prev = state
+        on = torch.gt(thrust_cmd, 0.0).unsqueeze(-1)  # (B, 1)
         error = rate_sp - rate
-        integral = torch.clamp(torch.add(integral, error, alpha=dt), self.neg_i_limit, self.i_limit)
+        integral = torch.clamp(torch.add(integral, error, alpha=dt), self.neg_i_limit, self.i_limit) * on
         out = torch.addcmul(self.kp * error, self.ki, integral)
-        out = torch.addcmul(out, self.kd, rate - prev, value=-1.0 / dt).clamp(-self.output_limit, self.output_limit)
+        out = torch.addcmul(out, self.kd, rate - prev, value=-1.0 / dt).clamp(-self.output_limit, self.output_limit) * on
         # mixer as (4, 3) @ (3, B): fast for the simulator's component-major layout, right for any layout
         motors = (thrust_cmd + torch.mm(self.mix_t, out.T)).clamp(0.0, 1.0).T
         return motors, (integral, rate)
