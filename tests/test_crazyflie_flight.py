@@ -153,15 +153,18 @@ def test_one_second_outage_ends_in_a_safe_stop(vehicle, policy, tmp_path, make_p
 
 
 def test_killed_peer_ends_in_a_safe_stop_without_hanging(vehicle, policy, tmp_path, make_peer):
+    """The death is what stops the flight: with the default 3-period limit a loaded host once went stale first."""
     peer = make_peer(rate_hz=100.0, die_at=2.0)
+    safety = SafetyConfig(battery_range=vehicle.battery_range, stale_periods=NOT_STALE)
     t0 = time.monotonic()
     try:
-        summary, link, ticks = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache")
+        summary, link, ticks = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache", safety=safety)
     finally:
         seen = peer.stop()
     res = summary.result
     assert not res.completed and ("stale state" in res.reason or "connection lost" in res.reason), res.reason
-    assert seen.event_time("died") is not None
+    died = seen.event_time("died")
+    assert died is not None and 0.0 < ticks.times[-1] - died < 0.5, (res.reason, seen.events)
     assert time.monotonic() - t0 < 12.0
     log = read_flight_log(summary.log_path)
     assert len(log) == res.steps and log.meta["complete"]
