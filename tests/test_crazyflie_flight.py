@@ -111,7 +111,7 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
     print(f"MED figure8 normal, 1 lap: udp sim-server {r_udp['med_m']:.4f} m, in-process sim {r_sim['med_m']:.4f} m; "
           f"loop {r_udp['loop']}")
     # quiet: 0.0207 m over UDP beside 0.0212 m in process; beside a busy loop per core the radio path's jitter
-    # once made it 0.0329 m (1.55x, 1 of 27 loaded runs); a unit or frame error in the protocol costs decimetres
+    # once made it 0.0329 m (1.55x, 1 of 26 loaded runs); a unit or frame error in the protocol costs decimetres
     assert r_udp["med_m"] <= 2.0 * r_sim["med_m"], (r_udp["loop"], out)
     assert "stopped" in out and "stops" in out
     log = read_flight_log(r_udp["log"])
