@@ -189,7 +189,8 @@ class Simulator:
             e.reset(self.batch_size, self.device, self.generator, env_ids)
 
     def reset_rate_controller(self, env_ids: torch.Tensor | None = None) -> None:
-        """Zero the rate controller's integral (the firmware does this whenever thrust is 0)."""
+        """Zero the rate controller's integral (a motors-off step: the Crazyflie PID also does it itself at zero
+        thrust, PX4's controller needs it here when disarmed)."""
         self.controller.zero_integral(self.controller_state, slice(None) if env_ids is None else env_ids)
 
     # -- stepping -----------------------------------------------------------

@@ -57,8 +57,8 @@ class Stepper:
         return self.sim.step(thrust, rates)
 
     def step_motors_off(self) -> State:
-        """One control period with the motors off (zero thrust and rates, the rate controller's integral zeroed
-        as the firmware does whenever thrust is 0)."""
+        """One control period with the motors off: zero thrust and rates, the rate controller's integral zeroed.
+        The Crazyflie firmware model then commands exactly 0; the PX4 model still mixes its rate output."""
         self.sim.reset_rate_controller()
         return self.sim.step(*self._off)
 
