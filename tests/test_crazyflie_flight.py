@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 import torch
-from radio_helpers import Inject, PeerProcess, fly_over_peer, leftover_threads, try_realtime
+from radio_helpers import NOT_STALE_PERIODS, Inject, PeerProcess, fly_over_peer, leftover_threads, try_realtime
 
 from sfdeploy.control import PolicyController
 from sfdeploy.flight.safety import SafetyConfig
@@ -89,11 +89,9 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
                               preexec_fn=try_realtime)
     try:
         assert "sim-server: simulated Crazyflie" in server.stdout.readline()
-        # a stale-state limit of 10 periods, as the PX4 flights have: this flight is about the radio path and
-        # its tracking; the stop on a stale state (default 3 periods) is the outage test's. Two other
-        # SCHED_FIFO flights on the 2 cores once held the state back 3.2 periods here.
+        # this flight is about the radio path and its tracking, not the stale-state stop (NOT_STALE_PERIODS)
         udp = _sfdeploy("fly", "--traj", "figure8", "--laps", "1", "--link", f"udp://127.0.0.1:{port}", "--json",
-                        "--no-plot", "--stale-periods", "10", "-o", str(tmp_path), "--name", "udp", realtime=True,
+                        "--no-plot", "--stale-periods", str(NOT_STALE_PERIODS), "-o", str(tmp_path), "--name", "udp", realtime=True,
                         env=env)
     finally:
         server.send_signal(signal.SIGINT)
@@ -121,13 +119,13 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
 
 
 def test_flight_completes_with_5_percent_packet_loss(vehicle, policy, tmp_path, make_peer):
-    """Flying through 5 % loss: the stale-state limit is 10 periods, not the default 3. Independent 5 % loss
-    drops 3 states in a row about once in 6 such flights (1600 periods x 0.05^3 = 0.19; which packets go
+    """Flying through 5 % loss: the stale-state limit is NOT_STALE_PERIODS, not the default 3. Independent 5 %
+    loss drops 3 states in a row about once in 6 such flights (1600 periods x 0.05^3 = 0.19; which packets go
     depends on timing, so the peer's seed does not fix it), which the default limit rightly stops (it did,
     at 4.0 periods, once in 6 runs here at load 13-20 and once in 2 on another CPU); at 10 periods that is
-    1600 x 0.05^10 = 2e-10. The stop on a stale state is the outage test's."""
+    already 1600 x 0.05^10 = 2e-10. The stop on a stale state is the outage test's."""
     peer = make_peer(loss=0.05, seed=3)
-    safety = SafetyConfig(battery_range=vehicle.battery_range, stale_periods=10)
+    safety = SafetyConfig(battery_range=vehicle.battery_range, stale_periods=NOT_STALE_PERIODS)
     try:
         summary, link, _ = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache", safety=safety)
     finally:
@@ -157,7 +155,7 @@ def test_one_second_outage_ends_in_a_safe_stop(vehicle, policy, tmp_path, make_p
 def test_killed_peer_ends_in_a_safe_stop_without_hanging(vehicle, policy, tmp_path, make_peer):
     """The death is what stops the flight: with the default 3-period limit a loaded host once went stale first."""
     peer = make_peer(rate_hz=100.0, die_at=2.0)
-    safety = SafetyConfig(battery_range=vehicle.battery_range, stale_periods=NOT_STALE)
+    safety = SafetyConfig(battery_range=vehicle.battery_range, stale_periods=NOT_STALE_PERIODS)
     t0 = time.monotonic()
     try:
         summary, link, ticks = fly_over_peer(peer, vehicle, policy, tmp_path, tmp_path / "cache", safety=safety)
@@ -175,18 +173,15 @@ def test_killed_peer_ends_in_a_safe_stop_without_hanging(vehicle, policy, tmp_pa
 
 # The stop each fault test is about must come first: a stale state (default 3 periods) that a loaded host can
 # produce by itself (3.1 periods once before a 0 V battery reading) is the outage test's subject, not theirs.
-NOT_STALE = 10
-
-
 def _fly_with_fault(vehicle, policy, tmp_path, make_peer, fault=None, at=150, safety=None, **peer_faults):
     peer = make_peer(rate_hz=100.0, **peer_faults)
-    safety = safety or SafetyConfig(battery_range=vehicle.battery_range, stale_periods=NOT_STALE)
+    safety = safety or SafetyConfig(battery_range=vehicle.battery_range, stale_periods=NOT_STALE_PERIODS)
     controller = policy if fault is None else Inject(policy, at, fault)
     return (*fly_over_peer(peer, vehicle, controller, tmp_path, tmp_path / "cache", safety=safety), peer)
 
 
 def test_geofence_breach_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
-    safety = SafetyConfig(geofence_max=(3.0, 3.0, 0.5), battery_range=vehicle.battery_range, stale_periods=NOT_STALE)
+    safety = SafetyConfig(geofence_max=(3.0, 3.0, 0.5), battery_range=vehicle.battery_range, stale_periods=NOT_STALE_PERIODS)
     summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, safety=safety)
     _assert_safe_stop(summary, link, peer, ticks, "geofence breach")
 
@@ -195,7 +190,7 @@ def test_attitude_limit_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
     def roll_hard(cmd, k):
         return CTBR(cmd.thrust, torch.tensor([[6.0, 0.0, 0.0]]))
 
-    safety = SafetyConfig(max_tilt_deg=30.0, battery_range=vehicle.battery_range, stale_periods=NOT_STALE)
+    safety = SafetyConfig(max_tilt_deg=30.0, battery_range=vehicle.battery_range, stale_periods=NOT_STALE_PERIODS)
     summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, roll_hard, safety=safety)
     _assert_safe_stop(summary, link, peer, ticks, "attitude limit")
 
@@ -227,7 +222,7 @@ def test_exception_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
 @pytest.mark.parametrize("monitor", [True, False])
 def test_zero_volt_battery_never_becomes_thrust(vehicle, policy, tmp_path, make_peer, monitor):
     """The battery sensor reads 0 V in flight: the monitor stops; without the monitor the thrust mapping refuses."""
-    safety = SafetyConfig(battery_range=vehicle.battery_range if monitor else None, stale_periods=NOT_STALE)
+    safety = SafetyConfig(battery_range=vehicle.battery_range if monitor else None, stale_periods=NOT_STALE_PERIODS)
     summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, safety=safety, vbat=0.0,
                                                  vbat_at=1.0)
     seen = _assert_safe_stop(summary, link, peer, ticks, "implausible battery reading")

@@ -16,7 +16,7 @@ import threading
 import time
 
 import pytest
-from radio_helpers import PeerProcess, fly_over_peer, start_peer
+from radio_helpers import NOT_STALE_PERIODS, PeerProcess, fly_over_peer, start_peer
 
 from sfdeploy.cli.main import main
 from sfdeploy.control import PolicyController
@@ -191,12 +191,12 @@ def test_fuzzed_peer_still_flies_a_lap_and_a_second_sender_cannot_steal_it(vehic
         time.sleep(CLIENT_TIMEOUT + 0.1)  # the fuzzer (the first client) is released
         spoofer = _Spoofer(peer)
         try:
-            # a 10-period stale-state limit: this flight is about the fuzzed peer and the one-client rule (a
+            # NOT_STALE_PERIODS: this flight is about the fuzzed peer and the one-client rule (a
             # loaded host once held a state 4.5 periods here); the stale-state stop is the outage test's
             summary, link, ticks = fly_over_peer(peer, vehicle, PolicyController(released_policy), tmp_path,
                                                  tmp_path / "cache", speed="fast", laps=1, plan=SHORT_PLAN,
                                                  safety=SafetyConfig(battery_range=vehicle.battery_range,
-                                                                     stale_periods=10))
+                                                                     stale_periods=NOT_STALE_PERIODS))
             time.sleep(CLIENT_TIMEOUT + 0.2)
         finally:
             spoofer.stop()

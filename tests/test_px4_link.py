@@ -14,7 +14,7 @@ from dataclasses import replace
 import pytest
 import torch
 from px4_helpers import AIR, Px4SimProcess, free_udp_port, start_fly, wait_until_up
-from radio_helpers import realtime
+from radio_helpers import NOT_STALE_PERIODS, realtime
 
 from sfdeploy.control import PolicyController
 from sfdeploy.errors import InputError, LinkError
@@ -193,7 +193,7 @@ def test_exception_mid_flight_lands_and_keeps_a_complete_log(px4_sim, air, air_b
     # a generous stale-state limit: this test is about the exception path on a busy 2-core machine
     with realtime():
         s = fly(link, _FailsAfterTakeoff(air_bundle), make_trajectory("figure8", "normal", laps=1),
-                FlyOptions(out_dir=tmp_path, name="bug", plot=False), SafetyConfig(stale_periods=25), {})
+                FlyOptions(out_dir=tmp_path, name="bug", plot=False), SafetyConfig(stale_periods=NOT_STALE_PERIODS), {})
     assert not s.result.completed and "ZeroDivisionError" in s.result.reason
     assert link.stop_report == ["LAND requested: ACCEPTED"]
     px4_sim.wait_for(r"^mode LAND$", 2.0)
@@ -228,13 +228,13 @@ def test_frozen_process_px4_falls_back_and_we_report_it(px4_sim, air_bundle, tmp
 def test_figure8_lap_through_px4_sim_beside_the_in_process_link(px4_sim, air, air_bundle, tmp_path):
     """The whole path (take-off, a lap, landing) against px4-sim, and the same policy through the in-process link.
 
-    The flight runs in this process (the CLI path is flown by the fault tests); the stale-state limit is 10
-    periods so that a busy 2-core machine (the simulated PX4 falling behind real time) does not stop it.
+    The flight runs in this process (the CLI path is flown by the fault tests); the stale-state limit is
+    NOT_STALE_PERIODS so that a busy 2-core machine (the simulated PX4 falling behind real time) does not stop it.
     """
     link = Px4Link(f"udpin:127.0.0.1:{px4_sim.port}", air)
     with realtime():
         s = fly(link, PolicyController(load_policy(air_bundle)), make_trajectory("figure8", "normal", laps=1),
-                FlyOptions(out_dir=tmp_path, name="px4", plot=False), SafetyConfig(stale_periods=10), {})
+                FlyOptions(out_dir=tmp_path, name="px4", plot=False), SafetyConfig(stale_periods=NOT_STALE_PERIODS), {})
     assert s.result.completed, s.result.reason
     assert not s.metrics.failed and s.result.stats.summary()["period_p50_ms"] == pytest.approx(10.0, abs=1.0)
     sim = json.loads(_run_cli(["fly", "--policy", str(air_bundle), "--traj", "figure8", "--laps", "1",

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 import yaml
 from px4_helpers import AIR, Px4SimProcess, free_udp_port, sfdeploy_cmd, start_fly, wait_until_up
-from radio_helpers import PeerProcess, try_realtime
+from radio_helpers import NOT_STALE_PERIODS, PeerProcess, try_realtime
 
 from sfdeploy.errors import InputError
 from sfdeploy.flight.interrupts import OperatorStop, StopSignals
@@ -84,7 +84,7 @@ def test_crazyflie_signal_mid_flight_stops_and_completes_the_log(case, peer, tmp
     signums = CASES[case]
     csv = tmp_path / "sig" / "flight.csv"
     # a generous stale-state limit: this test is about the signal, on a busy 2-core machine
-    fly = subprocess.Popen(sfdeploy_cmd("fly", "--link", peer.uri, "--laps", "1", "--no-plot", "--stale-periods", "25",
+    fly = subprocess.Popen(sfdeploy_cmd("fly", "--link", peer.uri, "--laps", "1", "--no-plot", "--stale-periods", str(NOT_STALE_PERIODS),
                                         "-o", str(tmp_path), "--name", "sig"),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=try_realtime,
                            env={**ENV, "SFDEPLOY_CACHE": str(tmp_path / "cache")})
