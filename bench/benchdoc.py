@@ -42,6 +42,16 @@ def _busy_cpu_s() -> float:
     return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
 
 
+def steal_s() -> float:
+    """Seconds the hypervisor has run other work on this machine's vCPUs since boot (/proc/stat steal,
+    summed over vCPUs); nan where /proc/stat is missing."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
+    except OSError:
+        return float("nan")
+    return int(fields[7]) / os.sysconf("SC_CLK_TCK")
+
+
 class OtherLoad:
     """The CPU other processes took while a block ran, in cores (busy CPU time of the machine minus this
     process's own, per wall-clock second); nan where /proc/stat is missing::

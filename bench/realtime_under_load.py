@@ -2,8 +2,9 @@
 
 Issue 11's acceptance run: while one Python busy loop per core (normal scheduler, nice 0) keeps the machine
 saturated, run ``python -m pytest -q -m realtime`` ``--runs`` times in a row and count the runs and the tests
-that failed. Prints one line per run (passed, failed, seconds, load average) and, with ``--write``, the
-section "Real-time tests under load" of docs/benchmarks.md.
+that failed. Prints one line per run (passed, failed, seconds, load average, the longest stall a SCHED_FIFO 20
+thread saw and the vCPUs' steal time) and, with ``--write``, the section "Real-time tests under load" of
+docs/benchmarks.md.
 
     python bench/realtime_under_load.py --runs 10 --write
     python bench/realtime_under_load.py --runs 1 -- tests/test_px4_link.py   # pytest arguments after --
@@ -17,10 +18,11 @@ import os
 import re
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
-from benchdoc import machine_line, write_section
+from benchdoc import machine_line, steal_s, write_section
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,6 +30,35 @@ ROOT = Path(__file__).resolve().parents[1]
 def _busy() -> None:
     while True:
         pass
+
+
+class StallMonitor(threading.Thread):
+    """Sleeps ``tick`` s at a time under SCHED_FIFO 20 (above the tests' 10, where permitted) and keeps the
+    longest time between two wake-ups since :meth:`take`: how long the machine held a real-time thread back."""
+
+    def __init__(self, tick: float = 0.002):
+        super().__init__(name="stall-monitor", daemon=True)
+        self.tick = tick
+        self.longest = 0.0
+        self.realtime = False
+
+    def run(self) -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))  # this thread only
+            self.realtime = True
+        except (PermissionError, AttributeError, OSError):
+            pass
+        last = time.perf_counter()
+        while True:
+            time.sleep(self.tick)
+            now = time.perf_counter()
+            self.longest = max(self.longest, now - last)
+            last = now
+
+    def take(self) -> float:
+        """The longest gap (s) since the last call."""
+        longest, self.longest = self.longest, 0.0
+        return longest
 
 
 def _run_tests(pytest_args: list[str], keep: Path) -> tuple[int, int, list[str], float]:
@@ -60,15 +91,21 @@ def main() -> None:
         p.start()
     keep = Path(args.keep)
     keep.mkdir(parents=True, exist_ok=True)
+    monitor = StallMonitor()
+    monitor.start()
     rows, failed_runs = [], 0
     try:
         for i in range(args.runs):
+            monitor.take()
+            steal0 = steal_s()
             passed, failed, names, wall = _run_tests(args.pytest_args, keep / f"run{i + 1}.txt")
-            load = os.getloadavg()[0]
+            load, stall, steal = os.getloadavg()[0], monitor.take(), steal_s() - steal0
             failed_runs += failed > 0
-            line = f"run {i + 1}: {passed} passed, {failed} failed in {wall:.0f} s, load {load:.1f}"
+            line = (f"run {i + 1}: {passed} passed, {failed} failed in {wall:.0f} s, load {load:.1f}, "
+                    f"longest stall {1e3 * stall:.0f} ms, steal {steal:.2f} s")
             print(line + (f" ({', '.join(names)})" if names else ""), flush=True)
-            rows.append(f"| {i + 1} | {passed} | {failed} | {wall:.0f} | {load:.1f} | {', '.join(names) or '-'} |")
+            rows.append(f"| {i + 1} | {passed} | {failed} | {wall:.0f} | {load:.1f} | {1e3 * stall:.0f} | {steal:.2f} "
+                        f"| {', '.join(names) or '-'} |")
     finally:
         for p in loops:
             p.kill()
@@ -79,8 +116,12 @@ def main() -> None:
             "## Real-time tests under load", "",
             f"`python bench/realtime_under_load.py --runs {args.runs} --write` at {commit}: "
             f"`python -m pytest -q -m realtime` {args.runs} times in a row beside {args.busy} Python busy loops "
-            f"(nice 0, one per core). {started}; the load column is the 1-minute load average after each run.",
-            "", "| run | passed | failed | s | load | failed tests |", "|---|---|---|---|---|---|", *rows, "",
+            f"(nice 0, one per core). {started}; the load column is the 1-minute load average after each run; "
+            f"stall: the longest time between two wake-ups of a thread sleeping 2 ms at a time "
+            f"({'SCHED_FIFO 20' if monitor.realtime else 'normal scheduler'}); steal: the time the hypervisor ran "
+            f"other work on the vCPUs during the run.",
+            "", "| run | passed | failed | s | load | stall ms | steal s | failed tests |",
+            "|---|---|---|---|---|---|---|---|", *rows, "",
             f"**{summary}.**"])
         write_section("## Real-time tests under load", body)
 
