@@ -97,7 +97,8 @@ def start_fly(port: int, bundle: Path, out: Path, name: str, *extra: str) -> sub
     """``sfdeploy fly --policy BUNDLE`` over the PX4 link (vehicle from the bundle), in its own process; the
     stale-state limit is NOT_STALE_PERIODS so that a stalled vCPU does not stop the flight before its fault."""
     args = ("fly", "--link", f"mavlink:udpin:127.0.0.1:{port}", "--policy", str(bundle), "--traj", "figure8",
-            "--laps", "1", "--no-plot", "--stale-periods", str(NOT_STALE_PERIODS), "-o", str(out), "--name", name, *extra)
+            "--laps", "1", "--no-plot", "--stale-periods", str(NOT_STALE_PERIODS), "-o", str(out), "--name", name,
+            *extra)
     return subprocess.Popen(sfdeploy_cmd(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "OMP_NUM_THREADS": "1", "COLUMNS": "400"}, preexec_fn=try_realtime)
 

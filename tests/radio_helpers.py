@@ -44,11 +44,12 @@ def wait_released(peer: SimCrazyflie) -> None:
 
 
 # The stale-state limit (control periods) of the test flights whose subject is not the stale-state stop (that
-# is the outage tests', at the default 3). On these 2-vCPU VMs a peer or flight loop under SCHED_FIFO 10 now and
-# then stalls for 40-110 ms while a SCHED_FIFO 20 monitor keeps running (a paused vCPU under the thread that
-# holds the interpreter lock, we think) and sends nothing meanwhile. Quiet, 4 of 20 six-lap flights over sim-server stopped at the default 3
-# periods (3.1, 3.2, 4.3, 10.7); beside a busy loop per core a one-lap flight stopped at 10.2 periods in 1 of ~30
-# loaded suite runs, at the limit of 10 these flights had. 30 periods (0.3 s) is ~3x the longest stall seen.
+# is the outage tests', at the default 3). On these 2-vCPU VMs a peer or flight loop under SCHED_FIFO 10 now
+# and then stalls for 40-110 ms while a SCHED_FIFO 20 monitor keeps running (a paused vCPU under the thread
+# that holds the interpreter lock, we think) and sends nothing meanwhile. Quiet, 4 of 20 six-lap flights over
+# sim-server stopped at the default 3 periods (3.1, 3.2, 4.3, 10.7); beside a busy loop per core a one-lap
+# flight stopped at 10.2 periods in 1 of ~30 loaded suite runs, at the limit of 10 these flights had. 30
+# periods (0.3 s) is ~3x the longest stall seen.
 NOT_STALE_PERIODS = 30
 
 

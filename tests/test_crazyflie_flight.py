@@ -91,8 +91,8 @@ def test_figure8_over_udp_sim_server_matches_the_in_process_simulator(tmp_path):
         assert "sim-server: simulated Crazyflie" in server.stdout.readline()
         # this flight is about the radio path and its tracking, not the stale-state stop (NOT_STALE_PERIODS)
         udp = _sfdeploy("fly", "--traj", "figure8", "--laps", "1", "--link", f"udp://127.0.0.1:{port}", "--json",
-                        "--no-plot", "--stale-periods", str(NOT_STALE_PERIODS), "-o", str(tmp_path), "--name", "udp", realtime=True,
-                        env=env)
+                        "--no-plot", "--stale-periods", str(NOT_STALE_PERIODS), "-o", str(tmp_path), "--name", "udp",
+                        realtime=True, env=env)
     finally:
         server.send_signal(signal.SIGINT)
         try:
@@ -181,7 +181,8 @@ def _fly_with_fault(vehicle, policy, tmp_path, make_peer, fault=None, at=150, sa
 
 
 def test_geofence_breach_stops_the_vehicle(vehicle, policy, tmp_path, make_peer):
-    safety = SafetyConfig(geofence_max=(3.0, 3.0, 0.5), battery_range=vehicle.battery_range, stale_periods=NOT_STALE_PERIODS)
+    safety = SafetyConfig(geofence_max=(3.0, 3.0, 0.5), battery_range=vehicle.battery_range,
+                          stale_periods=NOT_STALE_PERIODS)
     summary, link, ticks, peer = _fly_with_fault(vehicle, policy, tmp_path, make_peer, safety=safety)
     _assert_safe_stop(summary, link, peer, ticks, "geofence breach")
 

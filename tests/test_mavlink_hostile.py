@@ -209,7 +209,8 @@ def _fly_beside(intruder, sim: Px4SimProcess, link: Px4Link, bundle, tmp_path, n
     """The short lap over ``link`` while ``intruder`` runs; then both and px4-sim stop. (summary, px4-sim's drops)"""
     try:
         s = fly(link, PolicyController(load_policy(bundle)), make_trajectory("figure8", "normal", laps=1),
-                FlyOptions(out_dir=tmp_path, name=name, plot=False, **SHORT_PLAN), SafetyConfig(stale_periods=NOT_STALE_PERIODS), {})
+                FlyOptions(out_dir=tmp_path, name=name, plot=False, **SHORT_PLAN),
+                SafetyConfig(stale_periods=NOT_STALE_PERIODS), {})
     finally:
         intruder.stop()
         sim.stop()

@@ -84,8 +84,9 @@ def test_crazyflie_signal_mid_flight_stops_and_completes_the_log(case, peer, tmp
     signums = CASES[case]
     csv = tmp_path / "sig" / "flight.csv"
     # a generous stale-state limit: this test is about the signal, on a busy 2-core machine
-    fly = subprocess.Popen(sfdeploy_cmd("fly", "--link", peer.uri, "--laps", "1", "--no-plot", "--stale-periods", str(NOT_STALE_PERIODS),
-                                        "-o", str(tmp_path), "--name", "sig"),
+    fly = subprocess.Popen(sfdeploy_cmd("fly", "--link", peer.uri, "--laps", "1", "--no-plot",
+                                        "--stale-periods", str(NOT_STALE_PERIODS), "-o", str(tmp_path),
+                                        "--name", "sig"),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=try_realtime,
                            env={**ENV, "SFDEPLOY_CACHE": str(tmp_path / "cache")})
     deadline = time.monotonic() + 180  # starting Python and torch takes a minute on an overloaded machine
