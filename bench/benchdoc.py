@@ -35,21 +35,26 @@ BUSY_CORES = 0.25
 """Other processes taking more than this many cores during a measurement make it 'busy' in the tables."""
 
 
+def _cpu_s() -> tuple[float, ...]:
+    """The machine's CPU seconds since boot, summed over CPUs, from /proc/stat's first line: (user, nice,
+    system, idle, iowait, irq, softirq, steal). Raises OSError where /proc/stat is missing."""
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:9]
+    return tuple(int(x) / os.sysconf("SC_CLK_TCK") for x in fields)
+
+
 def _busy_cpu_s() -> float:
-    """CPU seconds all processes have spent busy since boot (/proc/stat: user, nice, system, irq, softirq, steal)."""
-    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
-    user, nice, system, _idle, _iowait, irq, softirq, steal = (int(x) for x in fields[:8])
-    return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
+    """CPU seconds all processes have spent busy since boot (user, nice, system, irq, softirq, steal)."""
+    user, nice, system, _idle, _iowait, irq, softirq, steal = _cpu_s()
+    return user + nice + system + irq + softirq + steal
 
 
 def steal_s() -> float:
     """Seconds the hypervisor has run other work on this machine's vCPUs since boot (/proc/stat steal,
     summed over vCPUs); nan where /proc/stat is missing."""
     try:
-        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
+        return _cpu_s()[7]
     except OSError:
         return float("nan")
-    return int(fields[7]) / os.sysconf("SC_CLK_TCK")
 
 
 class OtherLoad:
